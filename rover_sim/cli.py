@@ -1,0 +1,230 @@
+"""The ``rover-sim`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from rover_sim.errors import USER_ERRORS, UserError
+
+__all__ = ["main"]
+
+DEMO_SAMPLES = 40
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
+    return value
+
+
+def _variance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a variance >= 0, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite variance >= 0, got {text!r}")
+    return value
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    world = parser.add_argument_group("world")
+    world.add_argument("--terrain", default="parabola", help="terrain name (see `rover-sim list`); default parabola")
+    world.add_argument("--dem", metavar="PATH", help="GeoTIFF elevation raster to drive on (replaces --terrain)")
+    world.add_argument("--science", metavar="PATH", help="GeoTIFF science raster (default: elevation is the field)")
+    world.add_argument("--dem-scale", type=float, help="metres per stored DEM unit (e.g. 0.5)")
+    world.add_argument("--dem-nodata", type=float, help="DEM nodata value (e.g. 32767)")
+    world.add_argument("--science-scale", type=float, help="scale applied to stored science values")
+    world.add_argument("--science-nodata", type=float, help="science nodata value (e.g. -9999)")
+    world.add_argument("--swath-m", type=float, help="GeoTIFF: planning swath edge length, metres")
+    world.add_argument("--spacing-m", type=float, help="GeoTIFF: planning grid spacing, metres")
+    world.add_argument(
+        "--terrain-option", action="append", default=[], metavar="KEY=VALUE", help="terrain option (repeatable)"
+    )
+    method = parser.add_argument_group("method")
+    method.add_argument("--model", default="gp", help="gp, bnn, module:Class or file.py:Class; default gp")
+    method.add_argument(
+        "--strategy", default="active", help="snake, spiral, active, module:Class or file.py:Class; default active"
+    )
+    method.add_argument("--horizon", choices=("nn", "local", "global"), help="active learner's prediction horizon")
+    method.add_argument("--stride", type=int, help="science-blind d_sample in cells (default: the terrain's)")
+    method.add_argument("--model-option", action="append", default=[], metavar="KEY=VALUE", help="e.g. iterations=1000")
+    method.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
+    episode = parser.add_argument_group("episode")
+    episode.add_argument("--samples", type=_non_negative_int, help="total samples, the seed samples included")
+    episode.add_argument("--seed-samples", type=_non_negative_int, default=10, help="samples before the first fit")
+    episode.add_argument("--noise", type=_variance, default=0.0, metavar="VARIANCE", help="measurement noise variance")
+    episode.add_argument("--seed", type=_non_negative_int, default=0)
+    episode.add_argument("--mode", default="grid", help="how the rover moves: grid (teleport to the planned cell)")
+    output = parser.add_argument_group("output")
+    output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
+    output.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _options(pairs: Sequence[str]) -> dict[str, object]:
+    from rover_sim.registry import parse_option
+
+    return dict(parse_option(p) for p in pairs)
+
+
+def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from rover_sim.run import RunConfig
+
+    terrain_options = _options(args.terrain_option)
+    geotiff = {
+        "dem_scale": args.dem_scale,
+        "dem_nodata": args.dem_nodata,
+        "science_scale": args.science_scale,
+        "science_nodata": args.science_nodata,
+        "swath_m": args.swath_m,
+        "spacing_m": args.spacing_m,
+    }
+    given = {k: v for k, v in geotiff.items() if v is not None}
+    if given and not args.dem:
+        raise UserError(f"--{next(iter(given)).replace('_', '-')} applies to GeoTIFF input and needs --dem")
+    terrain_options.update(given)
+    return RunConfig(
+        terrain=args.terrain,
+        model=args.model,
+        strategy=args.strategy,
+        seed=args.seed,
+        mode=args.mode,
+        samples=args.samples,
+        noise_variance=args.noise,
+        horizon=args.horizon,
+        stride=args.stride,
+        seed_samples=args.seed_samples,
+        terrain_options=terrain_options,
+        model_options=_options(args.model_option),
+        strategy_options=_options(args.strategy_option),
+        dem=args.dem,
+        science=args.science,
+    )
+
+
+def _run(args: argparse.Namespace) -> int:
+    from rover_sim.run import ProgressBar, execute
+
+    config = _config(args)
+    callbacks = [] if args.quiet else [ProgressBar(f"{config.model}/{config.strategy}")]
+    document = execute(config, Path(args.out), overwrite=args.overwrite, callbacks=callbacks)
+    print(_summary(document, Path(args.out)))
+    return 0
+
+
+def _summary(document: dict, out: Path) -> str:
+    """A few lines a newcomer can read."""
+    fitted = [e for e in document["rms"] if e is not None]
+    convergence = document["convergence"]
+    unit = document["metres_per_unit"]
+    lines = [
+        f"{document['model']} + {document['strategy']} {document['strategy_options']} on {document['terrain']}, "
+        f"{document['mode']} mode, seed {document['seed']}, {len(document['samples'])} samples",
+        f"  final RMS error over the grid:  {fitted[-1]:.4f}" if fitted else "  no model fit (too few samples)",
+    ]
+    if convergence["converged"]:
+        lines.append(
+            f"  converged (2% settling) at sample {convergence['index'] + 1}, RMS {convergence['rms']:.4f}, "
+            f"after {convergence['grid_distance_m']:.1f} m"
+        )
+    else:
+        lines.append("  not converged (the error had not settled in a 2% band)")
+    lines.append(
+        f"  grid distance travelled:       {document['grid_distance_m'][-1]:.1f} m "
+        f"({document['grid_distance_m'][-1] / unit:.2f} paper units)"
+    )
+    if document["min_location_error_m"] is not None:
+        lines.append(f"  predicted minimum is off by:   {document['min_location_error_m']:.1f} m")
+    seconds = [s for s in document["fit_seconds"] if s is not None]
+    if seconds:
+        lines.append(f"  model fit time:                {sum(seconds) / len(seconds):.3f} s per sample")
+    lines.append(f"  results: {out / 'metrics.json'}")
+    return "\n".join(lines)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from rover_sim.run import ProgressBar, RunConfig, execute
+
+    if args.out:
+        out = Path(args.out)
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"demo-{stamp}"
+        suffix = 1
+        while out.exists():
+            suffix += 1
+            out = Path("runs") / f"demo-{stamp}-{suffix}"
+    config = RunConfig(terrain="parabola", model="gp", strategy="active", horizon="local", samples=DEMO_SAMPLES)
+    print(
+        "rover-sim demo: a Gaussian-process active learner explores the parabola, stepping one cell at a time\n"
+        "toward the most uncertain place within its local horizon (grid mode: the rover moves cell to cell).\n",
+        flush=True,
+    )
+    document = execute(config, out, overwrite=args.overwrite, callbacks=[] if args.quiet else [ProgressBar("demo")])
+    print(_summary(document, out))
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    import models
+    import strategies
+    import terrains
+
+    for title, descriptions in (
+        ("terrains", terrains.DESCRIPTIONS),
+        ("models", models.DESCRIPTIONS),
+        ("strategies", strategies.DESCRIPTIONS),
+    ):
+        print(f"{title}:")
+        width = max(map(len, descriptions))
+        for name, text in descriptions.items():
+            print(f"  {name:<{width}}  {text}")
+    print("terrain from files: --dem DEM.tif [--science FIELD.tif]")
+    print("user plugins: --strategy path/to/file.py:Class or package.module:Class (also for --model)")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rover-sim",
+        description="Simulate a planetary rover that explores a science field with active learning.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    listing = commands.add_parser("list", help="list terrains, models and strategies")
+    listing.set_defaults(handler=_list)
+    run = commands.add_parser("run", help="run one exploration episode into --out DIR")
+    _add_run_options(run)
+    run.add_argument("--out", required=True, metavar="DIR", help="run folder to write (metrics.json, prediction.npz)")
+    run.set_defaults(handler=_run)
+    demo = commands.add_parser("demo", help="a short run on the parabola, written under runs/")
+    demo.add_argument("--out", metavar="DIR", help="run folder (default: a new folder under runs/)")
+    demo.add_argument("--overwrite", action="store_true")
+    demo.add_argument("--quiet", action="store_true")
+    demo.set_defaults(handler=_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 ok, 2 bad input, 130 interrupted)."""
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except USER_ERRORS as error:
+        print(f"rover-sim: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rover-sim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""The paper's grid-abstract metrics (Eqs. 1, 10-14)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Convergence", "rms_error", "settling_convergence", "cumulative_path_length", "min_location_error"]
+
+
+def rms_error(prediction: np.ndarray, truth: np.ndarray) -> float:
+    """Root-mean-square error over the grid (Eq. 1), both (m,)."""
+    return float(np.sqrt(np.mean((np.asarray(prediction) - np.asarray(truth)) ** 2)))
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """Where an error curve settled, if it did.
+
+    Attributes:
+        converged: whether the curve settled.
+        index: position in the error curve where it settled (None if not converged).
+        rms: the error there (None if not converged).
+    """
+
+    converged: bool
+    index: int | None
+    rms: float | None
+
+
+def settling_convergence(
+    errors: Sequence[float],
+    *,
+    band_fraction: float = 0.02,
+    drop_fraction: float = 0.95,
+    min_settled: int = 10,
+) -> Convergence:
+    """2 % settling of an error curve (Eqs. 10-12, as the paper's code computes it).
+
+    With e0 = max(e), ef = e[-1] and band = band_fraction * (e0 - ef): the curve must
+    have at least ``min_settled`` points below e0 - drop_fraction * (e0 - ef). The
+    settling index is the first of those points from which every later error lies within
+    +/- band of the mean of those later errors, and at least ``min_settled`` errors remain
+    from there on. (The paper's code let a tail of a single point qualify, so any curve
+    with ten low points "converged" at its very end, still oscillating; we ask the settled
+    tail itself to be ``min_settled`` long.) A curve that never qualifies has not
+    converged, which is a valid outcome.
+    """
+    e = np.asarray(errors, dtype=np.float64)
+    if e.size == 0 or not np.all(np.isfinite(e)):
+        return Convergence(False, None, None)
+    e0, ef = float(e.max()), float(e[-1])
+    band = band_fraction * (e0 - ef)
+    below = np.flatnonzero(e < e0 - drop_fraction * (e0 - ef))
+    if below.size < min_settled:
+        return Convergence(False, None, None)
+    # Mean and spread of every suffix e[i:], computed once from the right.
+    suffix_mean = np.cumsum(e[::-1])[::-1] / np.arange(e.size, 0, -1)
+    for i in below[below <= e.size - min_settled]:
+        if np.all(np.abs(e[i:] - suffix_mean[i]) <= band + 1e-12):
+            return Convergence(True, int(i), float(e[i]))
+    return Convergence(False, None, None)
+
+
+def cumulative_path_length(points: np.ndarray) -> np.ndarray:
+    """(n,) distance travelled up to each of (n, d) points; 0 at the first (Eq. 13)."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        return np.zeros(0)
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def min_location_error(grid_xy: np.ndarray, mean: np.ndarray, true_min_xy: np.ndarray) -> float:
+    """Distance from the true minimum to the predicted mean's argmin over the grid (Eq. 14)."""
+    predicted = np.asarray(grid_xy)[int(np.argmin(mean))]
+    return float(np.linalg.norm(predicted - np.asarray(true_min_xy)))

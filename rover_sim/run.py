@@ -1,0 +1,279 @@
+"""One run from a configuration to a run folder with ``metrics.json``."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rover_sim.episode import DEFAULT_SEED_SAMPLES, EpisodeCallback, EpisodeResult, Sample, run_episode
+from rover_sim.errors import UserError
+from rover_sim.registry import make_model, make_strategy, make_terrain
+from terrains.base import Terrain
+
+__all__ = ["RunConfig", "load_terrain", "execute", "metrics_document", "write_json_atomic", "MODES"]
+
+MODES = ("grid",)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What to run. Terrain: a registry name, or ``dem`` (and ``science``) GeoTIFF paths."""
+
+    terrain: str = "parabola"
+    model: str = "gp"
+    strategy: str = "active"
+    seed: int = 0
+    mode: str = "grid"
+    samples: int | None = None
+    noise_variance: float = 0.0
+    horizon: str | None = None
+    stride: int | None = None
+    seed_samples: int = DEFAULT_SEED_SAMPLES
+    terrain_options: dict[str, Any] = field(default_factory=dict)
+    model_options: dict[str, Any] = field(default_factory=dict)
+    strategy_options: dict[str, Any] = field(default_factory=dict)
+    dem: str | None = None
+    science: str | None = None
+
+    def validate(self) -> None:
+        if self.mode not in MODES:
+            raise UserError(f"unknown mode {self.mode!r}; expected one of {', '.join(MODES)}")
+        if not (isinstance(self.noise_variance, (int, float)) and math.isfinite(self.noise_variance)):
+            raise UserError(f"noise variance must be a finite number >= 0, got {self.noise_variance!r}")
+        if self.noise_variance < 0:
+            raise UserError(f"noise variance must be >= 0, got {self.noise_variance!r}")
+        if self.seed < 0:
+            raise UserError(f"seed must be >= 0, got {self.seed}")
+        if self.seed_samples < 1:
+            raise UserError(f"seed samples must be >= 1, got {self.seed_samples}")
+        if self.samples is not None and self.samples < self.seed_samples:
+            raise UserError(
+                f"samples must be at least the {self.seed_samples} seed samples "
+                f"(the count includes them), got {self.samples}"
+            )
+        if self.science and not self.dem:
+            raise UserError("--science needs --dem")
+
+
+def load_terrain(config: RunConfig) -> Terrain:
+    """The configured terrain: from GeoTIFFs when ``dem`` is set, else from the registry."""
+    if config.dem:
+        from terrains.geotiff import terrain_from_geotiff
+
+        from rover_sim.registry import build
+
+        return build(
+            lambda **options: terrain_from_geotiff(config.dem, config.science, **options),
+            config.terrain_options,
+            "GeoTIFF terrain",
+            config.dem,
+            offered={},
+        )
+    return make_terrain(config.terrain, **config.terrain_options)
+
+
+def _version() -> str:
+    try:
+        return metadata.version("rover-sim")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _xy(a: np.ndarray) -> list[float]:
+    return [float(a[0]), float(a[1])]
+
+
+def _sample_dict(sample: Sample) -> dict[str, Any]:
+    entry: dict[str, Any] = {
+        "index": sample.index,
+        "planned_xy": _xy(sample.planned_xy_m),
+        "xy": _xy(sample.xy_m),
+        "cell": sample.cell,
+        "value": sample.value,
+        "truth": sample.truth,
+        "reached": sample.reached,
+    }
+    if sample.rejected_waypoint is not None:
+        entry["rejected_waypoint"] = sample.rejected_waypoint
+    return entry
+
+
+def metrics_document(
+    config: RunConfig,
+    terrain: Terrain,
+    result: EpisodeResult,
+    *,
+    model_options: dict[str, Any],
+    strategy_options: dict[str, Any],
+) -> dict[str, Any]:
+    """The ``metrics.json`` content (every key is documented in the README)."""
+    convergence = result.convergence
+    index = result.convergence_sample_index
+    return {
+        "schema_version": 1,
+        "rover_sim_version": _version(),
+        "terrain": terrain.name,
+        "terrain_options": config.terrain_options,
+        "model": config.model,
+        "model_options": model_options,
+        "strategy": config.strategy,
+        "strategy_options": strategy_options,
+        "seed": config.seed,
+        "mode": config.mode,
+        "noise_variance": config.noise_variance,
+        "seed_samples": config.seed_samples,
+        "metres_per_unit": terrain.metres_per_unit,
+        "grid_spacing_m": terrain.grid_spacing_m,
+        "grid_shape": list(terrain.grid_shape),
+        "grid_cells": terrain.num_cells,
+        "start_xy": _xy(result.start_xy_m),
+        "true_min_xy": _xy(terrain.true_min_xy_m),
+        "samples": [_sample_dict(s) for s in result.samples],
+        "rms": result.rms,
+        "mean_variance": result.mean_variance,
+        "fit_seconds": result.fit_seconds,
+        "predict_seconds": result.predict_seconds,
+        "grid_distance_m": result.grid_distance_m,
+        "convergence": {
+            "converged": convergence.converged,
+            "index": index,
+            "rms": convergence.rms,
+            "grid_distance_m": None if index is None else result.grid_distance_m[index],
+        },
+        "min_location_error_m": result.min_location_error_m,
+        "rejected_waypoints": sum(s.rejected_waypoint is not None for s in result.samples),
+        "wall_seconds": result.wall_seconds,
+    }
+
+
+def write_json_atomic(path: Path, document: dict[str, Any]) -> None:
+    """Write JSON so that a crash leaves either the old file or the new one, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            json.dump(document, stream, indent=1, allow_nan=False)
+            stream.write("\n")
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def write_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
+    """Write a compressed ``.npz`` through a temporary file and a rename."""
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    os.close(handle)
+    try:
+        np.savez_compressed(temporary, **arrays)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def prepare_out_dir(out: Path, *, overwrite: bool) -> None:
+    """Make sure ``out`` can take a run: refuse to replace an earlier run silently."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"output path {str(out)!r} exists and is not a folder")
+    if (out / "metrics.json").exists() and not overwrite:
+        raise UserError(f"{str(out)!r} already holds a run (metrics.json); pass --overwrite or choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as error:
+        raise UserError(f"cannot write to output folder {str(out)!r}: {error.strerror or error}") from error
+
+
+class ProgressBar(EpisodeCallback):
+    """A progress bar on stderr with the latest RMS error."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+
+    def on_start(self, terrain, grid, start_xy_m, total) -> None:  # type: ignore[no-untyped-def]
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=self.label, unit="sample", file=sys.stderr, mininterval=0.5, leave=False)
+
+    def on_sample(self, sample, rms, mean_variance) -> None:  # type: ignore[no-untyped-def]
+        if rms is not None:
+            self.bar.set_postfix_str(f"rms {rms:.4f}", refresh=False)
+        self.bar.update(1)
+
+    def on_end(self, result) -> None:  # type: ignore[no-untyped-def]
+        self.bar.close()
+
+
+def execute(
+    config: RunConfig,
+    out: Path | None,
+    *,
+    overwrite: bool = False,
+    callbacks: list[EpisodeCallback] | None = None,
+    terrain: Terrain | None = None,
+) -> dict[str, Any]:
+    """Run ``config``; write ``out/metrics.json`` and ``out/prediction.npz`` if ``out`` is set.
+
+    Returns the metrics document.
+    """
+    config.validate()
+    if out is not None:
+        prepare_out_dir(out, overwrite=overwrite)
+    terrain = terrain if terrain is not None else load_terrain(config)
+    samples = config.samples if config.samples is not None else terrain.default_samples
+    if samples > terrain.num_cells:
+        raise UserError(
+            f"samples={samples} is more than the {terrain.num_cells} planning cells of {terrain.name!r}"
+        )
+    # --horizon and --stride are strategy options; a strategy that lacks one rejects it.
+    strategy_options = dict(config.strategy_options)
+    for key, value in (("horizon", config.horizon), ("stride", config.stride)):
+        if value is not None:
+            strategy_options[key] = value
+    strategy = make_strategy(
+        config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
+    )
+    model = make_model(config.model, seed=config.seed, **config.model_options)
+    result = run_episode(
+        terrain,
+        model,
+        strategy,
+        seed=config.seed,
+        samples=samples,
+        noise_variance=float(config.noise_variance),
+        seed_samples=config.seed_samples,
+        callbacks=callbacks or [],
+    )
+    document = metrics_document(
+        config,
+        terrain,
+        result,
+        model_options=dict(model.options()),
+        strategy_options=dict(strategy.options()) if hasattr(strategy, "options") else {},
+    )
+    if out is not None:
+        nothing = np.full(terrain.num_cells, np.nan)
+        write_npz_atomic(
+            out / "prediction.npz",
+            grid_xy_m=terrain.grid_xy_m,
+            grid_cells=terrain.grid_cells,
+            truth=terrain.truth,
+            mean=nothing if result.final_mean is None else result.final_mean,
+            variance=nothing if result.final_variance is None else result.final_variance,
+        )
+        write_json_atomic(out / "metrics.json", document)
+    return document

@@ -1,0 +1,193 @@
+#!/usr/bin/env python3
+"""Reproduce the paper's grid-mode comparison and print its metrics as a table.
+
+GP and BNN x {snake, spiral, AL-nn, AL-local, AL-global} on the noiseless parabola and
+Townsend, 3 seeds each, as in Table 2 of Akins & Zhu. Every trial writes its run folder
+under ``--out``; a trial whose ``metrics.json`` already exists is read, not rerun, so an
+interrupted reproduction resumes where it stopped.
+
+The paper's BNN schedule is 10,000 Adam iterations per sample; ``--bnn-iterations`` takes
+fewer to fit in a session, and the table states the number used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+STRATEGIES = {
+    "SB snake": ("snake", None),
+    "SB spiral": ("spiral", None),
+    "AL-nn": ("active", "nn"),
+    "AL-local": ("active", "local"),
+    "AL-global": ("active", "global"),
+}
+
+
+def _trial(job: dict) -> dict:
+    """Run (or read back) one trial in a worker; returns its metrics document."""
+    import torch
+
+    from rover_sim.run import RunConfig, execute
+
+    torch.set_num_threads(job["threads"])
+    out = Path(job["out"])
+    if (out / "metrics.json").exists():
+        return json.loads((out / "metrics.json").read_text())
+    model_options = {"iterations": job["bnn_iterations"]} if job["model"] == "bnn" else {}
+    config = RunConfig(
+        terrain=job["terrain"],
+        model=job["model"],
+        strategy=job["strategy"],
+        horizon=job["horizon"],
+        seed=job["seed"],
+        samples=job["samples"],
+        model_options=model_options,
+    )
+    return execute(config, out, overwrite=True)
+
+
+def _mean_sd(values: list[float], digits: int = 3) -> str:
+    values = [v for v in values if v is not None and math.isfinite(v)]
+    if not values:
+        return "—"
+    return f"{np.mean(values):.{digits}g} ± {np.std(values):.{digits - 1}g}"
+
+
+def summarise(documents: list[dict]) -> list[dict]:
+    """One row per terrain x model x strategy with the paper's metrics over trials."""
+    rows = []
+    keys = sorted({(d["terrain"], d["model"], d["_label"]) for d in documents}, key=lambda k: (k[0], k[2], k[1]))
+    for terrain, model, label in keys:
+        group = [d for d in documents if (d["terrain"], d["model"], d["_label"]) == (terrain, model, label)]
+        unit = group[0]["metres_per_unit"]
+        converged = [d for d in group if d["convergence"]["converged"]]
+        fit = [float(np.mean([s for s in d["fit_seconds"] if s is not None])) for d in group]
+        rows.append(
+            {
+                "terrain": terrain,
+                "model": model,
+                "strategy": label,
+                "trials": len(group),
+                "converged": len(converged),
+                "fit_s": fit,
+                "final_rms": [[e for e in d["rms"] if e is not None][-1] for d in group],
+                "rms_c": [d["convergence"]["rms"] for d in converged],
+                "i_c": [d["convergence"]["index"] + 1 for d in converged],
+                "d_c_units": [d["convergence"]["grid_distance_m"] / unit for d in converged],
+                "e_min_units": [d["min_location_error_m"] / unit for d in group],
+                "distance_units": [d["grid_distance_m"][-1] / unit for d in group],
+            }
+        )
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    header = (
+        "| terrain | model | strategy | fit s/sample | final RMS | conv. | RMS e_c | samples i_c "
+        "| distance d_c | e_min | total distance |"
+    )
+    lines = [header, "|" + "---|" * 11]
+    for r in rows:
+        lines.append(
+            f"| {r['terrain']} | {r['model'].upper()} | {r['strategy']} | {_mean_sd(r['fit_s'])} "
+            f"| {_mean_sd(r['final_rms'])} | {r['converged']}/{r['trials']} | {_mean_sd(r['rms_c'])} "
+            f"| {_mean_sd(r['i_c'])} | {_mean_sd(r['d_c_units'])} | {_mean_sd(r['e_min_units'])} "
+            f"| {_mean_sd(r['distance_units'])} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--terrains", default="parabola,townsend")
+    parser.add_argument("--models", default="gp,bnn")
+    parser.add_argument("--strategies", default=",".join(STRATEGIES), help=f"from: {', '.join(STRATEGIES)}")
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--samples", type=int, help="samples per trial (default: the paper's count)")
+    parser.add_argument("--bnn-iterations", type=int, default=1000, help="Adam iterations per sample (paper: 10000)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", default="runs/reproduce-paper", help="folder for the trials' run folders")
+    parser.add_argument("--smoke", action="store_true", help="a tiny version: 16 samples, 1 seed, 50 BNN iterations")
+    args = parser.parse_args(argv)
+
+    if args.smoke:
+        args.samples, args.seeds, args.bnn_iterations = 16, "0", 50
+    labels = [s.strip() for s in args.strategies.split(",") if s.strip()]
+    unknown = [s for s in labels if s not in STRATEGIES]
+    if unknown:
+        print(f"reproduce_paper: unknown strategy {unknown[0]!r}; expected one of {', '.join(STRATEGIES)}", file=sys.stderr)
+        return 2
+    if args.bnn_iterations < 1 or args.workers < 1:
+        print("reproduce_paper: --bnn-iterations and --workers must be >= 1", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    jobs = []
+    for terrain in args.terrains.split(","):
+        for model in args.models.split(","):
+            for label in labels:
+                strategy, horizon = STRATEGIES[label]
+                for seed in (int(s) for s in args.seeds.split(",")):
+                    # Settings are in the folder name, so a resumed run never reuses other settings.
+                    tag = f"{model}{args.bnn_iterations}" if model == "bnn" else model
+                    name = f"{terrain}-{tag}-{label.replace(' ', '-')}-n{args.samples or 'paper'}-seed{seed}"
+                    jobs.append(
+                        {
+                            "terrain": terrain,
+                            "model": model,
+                            "strategy": strategy,
+                            "horizon": horizon,
+                            "seed": seed,
+                            "samples": args.samples,
+                            "bnn_iterations": args.bnn_iterations,
+                            "threads": 1 if args.workers > 1 else max(1, (os.cpu_count() or 1)),
+                            "out": str(out / name),
+                            "label": label,
+                        }
+                    )
+    print(
+        f"reproducing the paper in grid mode: {len(jobs)} trials, {args.workers} worker(s), "
+        f"BNN iterations per sample = {args.bnn_iterations} (paper: 10000)",
+        file=sys.stderr,
+        flush=True,
+    )
+    documents = []
+    started = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        futures = {pool.submit(_trial, job): job for job in jobs}
+        for done, future in enumerate(as_completed(futures), 1):
+            job = futures[future]
+            document = future.result()
+            document["_label"] = job["label"]
+            documents.append(document)
+            elapsed = time.perf_counter() - started
+            eta = elapsed / done * (len(jobs) - done)
+            print(
+                f"[{done}/{len(jobs)}] {job['terrain']} {job['model']} {job['label']} seed {job['seed']} "
+                f"({elapsed:.0f} s elapsed, ~{eta:.0f} s left)",
+                file=sys.stderr,
+                flush=True,
+            )
+    rows = summarise(documents)
+    text = (
+        f"Grid mode, noiseless, {len(args.seeds.split(','))} seed(s); BNN iterations per sample: "
+        f"{args.bnn_iterations} (paper: 10000). Distances and e_min in the paper's units; "
+        "mean ± sd over trials; e_c, i_c and d_c over converged trials only.\n\n" + table(rows)
+    )
+    print(text)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(text + "\n")
+    (out / "table.json").write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

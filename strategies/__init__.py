@@ -1,0 +1,22 @@
+"""Strategies: where to sample next. See `strategies.base.Strategy` for the contract.
+
+The registry maps a name to a ``"module:Class"`` entry point; `rover_sim.registry`
+resolves them, and also loads user strategies given as ``package.module:Class`` or
+``path/to/file.py:Class``.
+"""
+
+from strategies.base import Grid, Observation, Strategy, StrategyError
+
+REGISTRY: dict[str, str] = {
+    "snake": "strategies.science_blind:Snake",
+    "spiral": "strategies.science_blind:Spiral",
+    "active": "strategies.active:ActiveLearner",
+}
+
+DESCRIPTIONS: dict[str, str] = {
+    "snake": "science-blind boustrophedon, every d_sample-th cell (option: stride)",
+    "spiral": "science-blind spiral from the centre outwards, every d_sample-th cell (option: stride)",
+    "active": "active learner: step toward the largest variance in the horizon (option: horizon nn|local|global)",
+}
+
+__all__ = ["REGISTRY", "DESCRIPTIONS", "Grid", "Observation", "Strategy", "StrategyError"]

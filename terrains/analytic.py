@@ -1,0 +1,126 @@
+"""The paper's analytic benchmark surfaces, where the terrain *is* the science field.
+
+The rover drives over a surface shaped like y(x1, x2) and measures y. Horizontal scale
+(metres per paper unit) and vertical scale (metres of relief per unit of y) are options;
+the defaults keep the driving surface at or under 15 degrees on the parabola and 20 degrees
+on Townsend, gentle enough for a small planetary rover.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from terrains.base import Raster, Terrain, TerrainError, lattice_axis, terrain_from_rasters
+
+__all__ = ["parabola", "townsend", "parabola_field", "townsend_field"]
+
+
+def parabola_field(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """y = x1^2 + x2^2 (paper Eq. 8), in paper units."""
+    return x1**2 + x2**2
+
+
+def townsend_field(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """y = -cos((x1 - 0.1) x2)^2 - x1 sin(3 x1 + x2) (paper Eq. 9), in paper units."""
+    return -(np.cos((x1 - 0.1) * x2) ** 2) - x1 * np.sin(3 * x1 + x2)
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise TerrainError(f"{name} must be a positive number, got {value!r}")
+    return value
+
+
+def _analytic(
+    name: str,
+    function: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    *,
+    half_extent_units: float,
+    metres_per_unit: float,
+    vertical_scale_m: float,
+    resolution_m: float,
+    grid_size: int,
+    science_blind_stride: int,
+) -> Terrain:
+    metres_per_unit = _positive("metres_per_unit", metres_per_unit)
+    vertical_scale_m = _positive("vertical_scale_m", vertical_scale_m)
+    resolution_m = _positive("resolution_m", resolution_m)
+    if int(grid_size) != grid_size or grid_size < 3:
+        raise TerrainError(f"grid_size must be an integer of at least 3, got {grid_size!r}")
+    grid_size = int(grid_size)
+    half_m = half_extent_units * metres_per_unit
+    spacing_m = 2 * half_m / (grid_size - 1)
+    # Fine nodes fall on every planning-grid node, so grid truth is exact, not interpolated.
+    per_cell = max(1, int(round(spacing_m / resolution_m)))
+    fine = lattice_axis(half_m + spacing_m, spacing_m / per_cell)
+    x, y = np.meshgrid(fine, fine)
+    field_values = function(x / metres_per_unit, y / metres_per_unit)
+    step = float(fine[1] - fine[0])
+    origin = float(fine[0])
+    science = Raster(field_values, origin, origin, step, step)
+    elevation = Raster(vertical_scale_m * field_values, origin, origin, step, step)
+    return terrain_from_rasters(
+        name,
+        elevation,
+        science,
+        centre_xy_m=(0.0, 0.0),
+        grid_size=grid_size,
+        grid_spacing_m=spacing_m,
+        metres_per_unit=metres_per_unit,
+        science_blind_stride=science_blind_stride,
+        margin_m=spacing_m,
+        field_name=f"{name} y(x1, x2)",
+        field_units="",
+    )
+
+
+def parabola(
+    *,
+    metres_per_unit: float = 20.0,
+    vertical_scale_m: float = 1.7,
+    resolution_m: float = 0.1,
+    grid_size: int = 21,
+) -> Terrain:
+    """Parabola on [-1, 1]^2 paper units: by default a 40 m square, 2 m grid, 3.4 m relief.
+
+    The driving surface extends one grid spacing past the grid, where the slope is
+    steepest: atan(1.7 * 2 * 1.1 * sqrt(2) / 20) = 14.8 degrees by default.
+    """
+    return _analytic(
+        "parabola",
+        parabola_field,
+        half_extent_units=1.0,
+        metres_per_unit=metres_per_unit,
+        vertical_scale_m=vertical_scale_m,
+        resolution_m=resolution_m,
+        grid_size=grid_size,
+        science_blind_stride=2,
+    )
+
+
+def townsend(
+    *,
+    metres_per_unit: float = 20.0,
+    vertical_scale_m: float = 0.9,
+    resolution_m: float = 0.1,
+    grid_size: int = 21,
+) -> Terrain:
+    """Townsend on [-1.75, 1.75]^2 paper units: by default a 70 m square, 3.5 m grid.
+
+    The field's steepest gradient is about 7.5 per unit, so the driving surface peaks at
+    atan(0.9 * 7.5 / 20) = 18.7 degrees with 3.4 m of relief.
+    """
+    return _analytic(
+        "townsend",
+        townsend_field,
+        half_extent_units=1.75,
+        metres_per_unit=metres_per_unit,
+        vertical_scale_m=vertical_scale_m,
+        resolution_m=resolution_m,
+        grid_size=grid_size,
+        science_blind_stride=4,
+    )

@@ -1,0 +1,299 @@
+"""The terrain value: driving elevation, science field and the paper's planning grid.
+
+Coordinates are metres in a local, east-north frame whose origin is the centre of the
+planning grid. Every raster stores row 0 at the *smallest* y (south) and column 0 at the
+smallest x (west), the order MuJoCo uses for heightfields; GeoTIFF readers flip north-up
+files on the way in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Raster", "Terrain", "TerrainError", "terrain_from_rasters", "lattice_axis"]
+
+
+class TerrainError(ValueError):
+    """A terrain could not be built from the given data or options (a user mistake)."""
+
+
+@dataclass(frozen=True)
+class Raster:
+    """A regular raster of values at node positions.
+
+    Attributes:
+        values: (rows, cols) float64; row 0 is the southern edge. NaN means no data.
+        x0_m, y0_m: coordinates of node ``values[0, 0]``, metres.
+        dx_m, dy_m: node spacing along x (columns) and y (rows), metres, both > 0.
+    """
+
+    values: np.ndarray
+    x0_m: float
+    y0_m: float
+    dx_m: float
+    dy_m: float
+
+    def __post_init__(self) -> None:
+        values = np.asarray(self.values, dtype=np.float64)
+        if values.ndim != 2 or values.shape[0] < 2 or values.shape[1] < 2:
+            raise TerrainError(f"a raster needs at least 2x2 values, got shape {values.shape}")
+        for name in ("dx_m", "dy_m"):
+            spacing = getattr(self, name)
+            if not (math.isfinite(spacing) and spacing > 0):
+                raise TerrainError(f"raster {name} must be a positive number, got {spacing!r}")
+        for name in ("x0_m", "y0_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise TerrainError(f"raster {name} must be finite, got {getattr(self, name)!r}")
+        values = values.copy()
+        values[~np.isfinite(values)] = np.nan
+        values.setflags(write=False)
+        object.__setattr__(self, "values", values)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.values.shape  # type: ignore[return-value]
+
+    @property
+    def x_m(self) -> np.ndarray:
+        """(cols,) node x coordinates, metres."""
+        return self.x0_m + self.dx_m * np.arange(self.shape[1])
+
+    @property
+    def y_m(self) -> np.ndarray:
+        """(rows,) node y coordinates, metres."""
+        return self.y0_m + self.dy_m * np.arange(self.shape[0])
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the node positions, metres."""
+        rows, cols = self.shape
+        return (
+            self.x0_m,
+            self.x0_m + self.dx_m * (cols - 1),
+            self.y0_m,
+            self.y0_m + self.dy_m * (rows - 1),
+        )
+
+    def sample(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation at points.
+
+        Args:
+            xy: (..., 2) positions, metres.
+        Returns:
+            (...) values; NaN outside the raster or where a neighbouring node has no data.
+        """
+        xy = np.asarray(xy, dtype=np.float64)
+        rows, cols = self.shape
+        # Continuous (fractional) column and row indices of each point.
+        u = (xy[..., 0] - self.x0_m) / self.dx_m
+        v = (xy[..., 1] - self.y0_m) / self.dy_m
+        # A point within a hair of the last node belongs to the last cell, not outside.
+        eps = 1e-9
+        inside = (u >= -eps) & (u <= cols - 1 + eps) & (v >= -eps) & (v <= rows - 1 + eps)
+        u = np.clip(np.nan_to_num(u), 0.0, cols - 1.0)
+        v = np.clip(np.nan_to_num(v), 0.0, rows - 1.0)
+        c0 = np.minimum(np.floor(u).astype(np.int64), cols - 2)
+        r0 = np.minimum(np.floor(v).astype(np.int64), rows - 2)
+        fu = u - c0
+        fv = v - r0
+        z = self.values
+        out = np.zeros(np.broadcast(fu, fv).shape)
+        for rows_at, cols_at, weight in (
+            (r0, c0, (1 - fu) * (1 - fv)),
+            (r0, c0 + 1, fu * (1 - fv)),
+            (r0 + 1, c0, (1 - fu) * fv),
+            (r0 + 1, c0 + 1, fu * fv),
+        ):
+            # A node with zero weight must not matter: NaN * 0 would turn a point exactly on
+            # a valid node into a gap whenever a neighbouring node has no data.
+            out = out + np.where(weight > 0, z[rows_at, cols_at] * weight, 0.0)
+        return np.where(inside, out, np.nan)
+
+    def crop(self, x_min: float, x_max: float, y_min: float, y_max: float) -> Raster:
+        """The smallest sub-raster whose nodes cover [x_min, x_max] x [y_min, y_max]."""
+        x, y = self.x_m, self.y_m
+        c0 = max(int(np.searchsorted(x, x_min, side="right")) - 1, 0)
+        c1 = min(int(np.searchsorted(x, x_max, side="left")), len(x) - 1)
+        r0 = max(int(np.searchsorted(y, y_min, side="right")) - 1, 0)
+        r1 = min(int(np.searchsorted(y, y_max, side="left")), len(y) - 1)
+        c1 = max(c1, c0 + 1)
+        r1 = max(r1, r0 + 1)
+        return Raster(
+            self.values[r0 : r1 + 1, c0 : c1 + 1],
+            float(x[c0]),
+            float(y[r0]),
+            self.dx_m,
+            self.dy_m,
+        )
+
+    def shifted(self, dx_m: float, dy_m: float) -> Raster:
+        """The same raster with its origin moved by (dx_m, dy_m)."""
+        return Raster(self.values, self.x0_m + dx_m, self.y0_m + dy_m, self.dx_m, self.dy_m)
+
+
+def lattice_axis(half_extent_m: float, spacing_m: float) -> np.ndarray:
+    """Node coordinates -half..+half at ``spacing_m``, exact multiples of the spacing."""
+    count = int(round(2 * half_extent_m / spacing_m)) + 1
+    return (np.arange(count) - (count - 1) / 2) * spacing_m
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """One world: what the rover drives on, what it measures, and where it may sample.
+
+    Attributes:
+        name: registry name or a description of the source files.
+        elevation: driving surface, metres above the datum (fine resolution).
+        science: the science field y(x, y) in ``field_units`` (any resolution).
+        grid_xy_m: (m, 2) planning-grid cell positions, metres. Cells without data are
+            left out, so m can be below rows * cols.
+        grid_cells: (m, 2) int (row, col) lattice index of each cell; row 0 is south.
+        grid_shape: (rows, cols) of the full lattice.
+        grid_spacing_m: lattice spacing Δr, metres.
+        truth: (m,) noiseless science value at each cell.
+        true_min_xy_m: (2,) position of the cell with the smallest truth, metres.
+        metres_per_unit: metres per unit of the paper's coordinates (the paper's numbers
+            are ``metres / metres_per_unit``; 1000 for the lunar swaths, whose paper unit
+            is the kilometre).
+        default_samples: the paper's stopping count for this surface.
+        science_blind_stride: d_sample of the snake and spiral paths, in cells.
+        gravity_m_s2: gravity magnitude for physics.
+        field_name, field_units: what the science field is, for labels.
+        origin_world_m: (2,) where the local origin lies in the source data's frame.
+    """
+
+    name: str
+    elevation: Raster
+    science: Raster
+    grid_xy_m: np.ndarray
+    grid_cells: np.ndarray
+    grid_shape: tuple[int, int]
+    grid_spacing_m: float
+    truth: np.ndarray
+    true_min_xy_m: np.ndarray
+    metres_per_unit: float
+    default_samples: int
+    science_blind_stride: int
+    gravity_m_s2: float = 9.81
+    field_name: str = "science value"
+    field_units: str = ""
+    origin_world_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def __post_init__(self) -> None:
+        arrays = {
+            "grid_xy_m": np.asarray(self.grid_xy_m, dtype=np.float64),
+            "grid_cells": np.asarray(self.grid_cells, dtype=np.int64),
+            "truth": np.asarray(self.truth, dtype=np.float64),
+            "true_min_xy_m": np.asarray(self.true_min_xy_m, dtype=np.float64),
+            "origin_world_m": np.asarray(self.origin_world_m, dtype=np.float64),
+        }
+        m = arrays["grid_xy_m"].shape[0]
+        if arrays["grid_xy_m"].shape != (m, 2) or arrays["grid_cells"].shape != (m, 2):
+            raise TerrainError("grid_xy_m and grid_cells must both have shape (m, 2)")
+        if arrays["truth"].shape != (m,):
+            raise TerrainError(f"truth must have shape ({m},), got {arrays['truth'].shape}")
+        rows, cols = self.grid_shape
+        if rows < 3 or cols < 3:
+            raise TerrainError(f"the planning grid must be at least 3x3, got {rows}x{cols}")
+        if m < 3:
+            raise TerrainError(f"the planning grid has only {m} cells with data; need at least 3")
+        for value in arrays.values():
+            value.setflags(write=False)
+            if not np.all(np.isfinite(value)):
+                raise TerrainError("terrain arrays must be finite")
+        for key, value in arrays.items():
+            object.__setattr__(self, key, value)
+
+    @property
+    def num_cells(self) -> int:
+        return int(self.grid_xy_m.shape[0])
+
+    @property
+    def bounds_m(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the planning grid cells, metres."""
+        x, y = self.grid_xy_m[:, 0], self.grid_xy_m[:, 1]
+        return float(x.min()), float(x.max()), float(y.min()), float(y.max())
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """Driving-surface height (metres) at (..., 2) positions; NaN off the map."""
+        return self.elevation.sample(xy)
+
+    def science_at(self, xy: np.ndarray) -> np.ndarray:
+        """Noiseless science value at (..., 2) positions; NaN off the map or in gaps."""
+        return self.science.sample(xy)
+
+    def max_slope_deg(self) -> float:
+        """Steepest slope of the driving surface between neighbouring nodes, degrees."""
+        z = self.elevation.values
+        gy, gx = np.gradient(z, self.elevation.dy_m, self.elevation.dx_m)
+        return float(np.degrees(np.arctan(np.nanmax(np.hypot(gx, gy)))))
+
+
+def terrain_from_rasters(
+    name: str,
+    elevation: Raster,
+    science: Raster,
+    *,
+    centre_xy_m: tuple[float, float],
+    grid_size: int,
+    grid_spacing_m: float,
+    metres_per_unit: float,
+    science_blind_stride: int,
+    default_samples: int | None = None,
+    margin_m: float | None = None,
+    **terrain_fields: object,
+) -> Terrain:
+    """Build a terrain: lay the square planning grid, sample the field, drop empty cells.
+
+    The grid has ``grid_size`` x ``grid_size`` cells at ``grid_spacing_m``, centred on
+    ``centre_xy_m`` (in the rasters' frame); the result is re-centred so that this point
+    becomes the origin. The elevation raster is cropped to the grid plus ``margin_m``
+    (default: one grid spacing) so that a large DEM does not become a large scene.
+    A cell is kept where both the science field and the elevation have data.
+
+    ``default_samples`` defaults to the paper's rule: half the full lattice, rounded down.
+    """
+    if grid_size < 3:
+        raise TerrainError(f"the planning grid must be at least 3x3, got {grid_size}x{grid_size}")
+    if not (math.isfinite(grid_spacing_m) and grid_spacing_m > 0):
+        raise TerrainError(f"grid spacing must be a positive number of metres, got {grid_spacing_m!r}")
+    cx, cy = float(centre_xy_m[0]), float(centre_xy_m[1])
+    half = grid_spacing_m * (grid_size - 1) / 2
+    axis = (np.arange(grid_size) - (grid_size - 1) / 2) * grid_spacing_m
+    rows_idx, cols_idx = np.meshgrid(np.arange(grid_size), np.arange(grid_size), indexing="ij")
+    cells = np.stack([rows_idx.ravel(), cols_idx.ravel()], axis=1)
+    local_xy = np.stack([axis[cells[:, 1]], axis[cells[:, 0]]], axis=1)
+    source_xy = local_xy + np.array([cx, cy])
+
+    values = science.sample(source_xy)
+    heights = elevation.sample(source_xy)
+    keep = np.isfinite(values) & np.isfinite(heights)
+    if not keep.any():
+        raise TerrainError(
+            f"no planning cell of the {grid_size}x{grid_size} grid centred at ({cx:.1f}, {cy:.1f}) m "
+            "has both elevation and science data: the rasters do not overlap there or hold only nodata"
+        )
+    margin = grid_spacing_m if margin_m is None else margin_m
+    driving = elevation.crop(cx - half - margin, cx + half + margin, cy - half - margin, cy + half + margin)
+    field_raster = science.crop(cx - half - margin, cx + half + margin, cy - half - margin, cy + half + margin)
+    truth = values[keep]
+    grid_xy = local_xy[keep]
+    return Terrain(
+        name=name,
+        elevation=driving.shifted(-cx, -cy),
+        science=field_raster.shifted(-cx, -cy),
+        grid_xy_m=grid_xy,
+        grid_cells=cells[keep],
+        grid_shape=(grid_size, grid_size),
+        grid_spacing_m=float(grid_spacing_m),
+        truth=truth,
+        true_min_xy_m=grid_xy[int(np.argmin(truth))],
+        metres_per_unit=float(metres_per_unit),
+        default_samples=int(default_samples if default_samples is not None else grid_size**2 // 2),
+        science_blind_stride=int(science_blind_stride),
+        origin_world_m=np.array([cx, cy]),
+        **terrain_fields,  # type: ignore[arg-type]
+    )

@@ -1,0 +1,158 @@
+"""The command line: listing, runs, the demo, user plugins and bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rover_sim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "rover_sim", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd or ROOT,
+        timeout=600,
+    )
+
+
+def assert_user_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
+    """Non-zero exit, one line on stderr naming the problem, no traceback."""
+    assert result.returncode != 0, result.stdout
+    assert "Traceback" not in result.stderr, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert lines, "no error message"
+    message = lines[-1]
+    for fragment in fragments:
+        assert fragment in message, message
+
+
+def test_list_names_every_registered_thing():
+    import models
+    import strategies
+    import terrains
+
+    result = rover_sim("list")
+    assert result.returncode == 0
+    for name in [*terrains.REGISTRY, *models.REGISTRY, *strategies.REGISTRY]:
+        assert re.search(rf"^\s+{re.escape(name)}\s", result.stdout, re.M), name
+
+
+def test_run_writes_metrics(tmp_path):
+    out = tmp_path / "run"
+    result = rover_sim(
+        "run", "--terrain", "parabola", "--model", "gp", "--strategy", "spiral",
+        "--samples", "15", "--seed", "2", "--noise", "0.02", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    document = json.loads((out / "metrics.json").read_text())
+    assert document["strategy"] == "spiral" and document["noise_variance"] == 0.02
+    assert len(document["samples"]) == 15
+    assert "grid distance" in result.stdout
+
+
+def test_demo_runs_and_summarises(tmp_path):
+    result = rover_sim("demo", "--out", str(tmp_path / "demo"), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "final RMS error" in result.stdout and "grid distance" in result.stdout
+    assert (tmp_path / "demo" / "metrics.json").exists()
+
+
+def _readme_plugin() -> str:
+    text = (ROOT / "README.md").read_text()
+    match = re.search(r"```python\n(# my_strategy\.py.*?)```", text, re.S)
+    assert match, "README has no example plugin block starting with '# my_strategy.py'"
+    return match.group(1)
+
+
+def test_the_readme_example_plugin_runs_from_a_file(tmp_path):
+    code = _readme_plugin()
+    assert len(code.strip().splitlines()) <= 25
+    (tmp_path / "my_strategy.py").write_text(code)
+    out = tmp_path / "run"
+    result = rover_sim(
+        "run", "--strategy", f"{tmp_path / 'my_strategy.py'}:MostUncertainNeighbour",
+        "--samples", "20", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    document = json.loads((out / "metrics.json").read_text())
+    cells = [s["cell"] for s in document["samples"]]
+    assert len(set(cells)) == 20
+    assert document["rejected_waypoints"] == 0
+
+
+def test_a_plugin_given_as_module_and_class(tmp_path):
+    (tmp_path / "plugin_pkg").mkdir()
+    (tmp_path / "plugin_pkg" / "__init__.py").write_text("")
+    (tmp_path / "plugin_pkg" / "walk.py").write_text(_readme_plugin())
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, "-m", "rover_sim", "run", "--strategy", "plugin_pkg.walk:MostUncertainNeighbour",
+         "--samples", "12", "--out", str(out), "--quiet"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=600,
+        env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)},
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+
+
+BAD_INPUT = [
+    (["--terrain", "mars"], ["unknown terrain 'mars'", "parabola"]),
+    (["--model", "svm"], ["unknown model 'svm'", "gp"]),
+    (["--strategy", "zigzag"], ["unknown strategy 'zigzag'", "snake"]),
+    (["--strategy", "nowhere.py:Walk"], ["does not exist"]),
+    (["--samples", "-5"], ["--samples", "-5"]),
+    (["--samples", "5"], ["at least the 10 seed samples"]),
+    (["--samples", "500"], ["500", "441"]),
+    (["--noise", "-1"], ["--noise"]),
+    (["--noise", "nan"], ["--noise"]),
+    (["--mode", "teleport"], ["unknown mode 'teleport'"]),
+    (["--strategy", "snake", "--horizon", "nn"], ["no option 'horizon'"]),
+    (["--terrain-option", "grid_size=2"], ["grid_size", "at least 3"]),
+    (["--terrain-option", "colour=red"], ["no option 'colour'", "grid_size"]),
+    (["--model-option", "iterations=0"], ["iterations"]),
+    (["--dem", "missing.tif"], ["missing.tif"]),
+    (["--dem-scale", "0.5"], ["needs --dem"]),
+]
+
+
+@pytest.mark.parametrize(("arguments", "fragments"), BAD_INPUT, ids=[" ".join(a) for a, _ in BAD_INPUT])
+def test_bad_input_is_one_clear_line(tmp_path, arguments, fragments):
+    out = tmp_path / "run"
+    result = rover_sim("run", *arguments, "--out", str(out), "--quiet")
+    assert_user_error(result, *fragments)
+    assert not (out / "metrics.json").exists()
+
+
+def test_plugin_file_without_the_class_or_raising_on_import(tmp_path):
+    (tmp_path / "empty.py").write_text("class Other:\n    pass\n")
+    (tmp_path / "broken.py").write_text("raise RuntimeError('boom')\n")
+    assert_user_error(
+        rover_sim("run", "--strategy", f"{tmp_path / 'empty.py'}:Walk", "--out", str(tmp_path / "a")),
+        "defines no 'Walk'",
+        "Other",
+    )
+    assert_user_error(
+        rover_sim("run", "--strategy", f"{tmp_path / 'broken.py'}:Walk", "--out", str(tmp_path / "b")),
+        "RuntimeError on import: boom",
+    )
+
+
+def test_corrupt_and_all_nodata_geotiffs_are_clear_errors(tmp_path):
+    corrupt = tmp_path / "corrupt.tif"
+    corrupt.write_bytes(b"II*\x00" + b"\x07" * 64)
+    assert_user_error(rover_sim("run", "--dem", str(corrupt), "--out", str(tmp_path / "a")), "corrupt.tif")
+    import numpy as np
+
+    from terrains.base import Raster
+    from terrains.geotiff import write_geotiff
+
+    empty = tmp_path / "empty.tif"
+    write_geotiff(empty, Raster(np.full((20, 20), np.nan), 0.0, 0.0, 250.0, 250.0), nodata=-9999.0)
+    assert_user_error(rover_sim("run", "--dem", str(empty), "--out", str(tmp_path / "b")), "nodata")
