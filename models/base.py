@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
 
-__all__ = ["Model", "ModelError"]
+__all__ = ["Model", "ModelError", "as_inputs", "as_training_data", "check_int", "check_real"]
 
 
 class ModelError(ValueError):
@@ -40,3 +41,64 @@ class Model(ABC):
     def options(self) -> dict[str, object]:
         """The options that define this model, for run records."""
         return {}
+
+
+# -- validation shared by the models ----------------------------------------------------
+
+
+def check_int(name: str, value: object, minimum: int) -> int:
+    # Integral floats (10000.0, "1e4" from a command line) are accepted; bool is an int
+    # subclass, but True as "iterations" is surely a mistake.
+    if isinstance(value, (float, np.floating)) and math.isfinite(value) and value == int(value):
+        value = int(value)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ModelError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_real(
+    name: str, value: object, *, low: float, high: float, low_open: bool, high_open: bool
+) -> float:
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    message = f"{name} must be a finite number in {interval}, got {value!r}"
+    if isinstance(value, bool):
+        raise ModelError(message)
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ModelError(message) from None
+    below = number <= low if low_open else number < low
+    above = number >= high if high_open else number > high
+    if not math.isfinite(number) or below or above:
+        raise ModelError(message)
+    return number
+
+
+def as_inputs(X: object, what: str, d: int | None = None) -> np.ndarray:
+    """`X` as a finite (n, d) float64 array, or ModelError."""
+    try:
+        X = np.asarray(X, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ModelError(f"{what} inputs must be a numeric (n, d) array") from None
+    if X.ndim != 2 or X.shape[1] < 1:
+        raise ModelError(f"{what} inputs must have shape (n, d) with d >= 1, got shape {X.shape}")
+    if d is not None and X.shape[1] != d:
+        raise ModelError(f"{what} inputs have d = {X.shape[1]} columns but the model was fit with d = {d}")
+    if not np.all(np.isfinite(X)):
+        raise ModelError(f"{what} inputs contain NaN or infinite values")
+    return X
+
+
+def as_training_data(X: object, y: object) -> tuple[np.ndarray, np.ndarray]:
+    X = as_inputs(X, "training")
+    if X.shape[0] < 1:
+        raise ModelError("fit needs at least one training point, got n = 0")
+    try:
+        y = np.asarray(y, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ModelError("training targets must be a numeric (n,) array") from None
+    if y.shape != (X.shape[0],):
+        raise ModelError(f"training targets must have shape ({X.shape[0]},) to match X, got shape {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise ModelError("training targets contain NaN or infinite values")
+    return X, y

@@ -38,9 +38,15 @@ def _variance(text: str) -> float:
 
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
     world = parser.add_argument_group("world")
-    world.add_argument("--terrain", default="parabola", help="terrain name (see `rover-sim list`); default parabola")
-    world.add_argument("--dem", metavar="PATH", help="GeoTIFF elevation raster to drive on (replaces --terrain)")
-    world.add_argument("--science", metavar="PATH", help="GeoTIFF science raster (default: elevation is the field)")
+    world.add_argument(
+        "--terrain", default="parabola", help="terrain name (see `rover-sim list`); default parabola"
+    )
+    world.add_argument(
+        "--dem", metavar="PATH", help="GeoTIFF elevation raster to drive on (replaces --terrain)"
+    )
+    world.add_argument(
+        "--science", metavar="PATH", help="GeoTIFF science raster (default: elevation is the field)"
+    )
     world.add_argument("--dem-scale", type=float, help="metres per stored DEM unit (e.g. 0.5)")
     world.add_argument("--dem-nodata", type=float, help="DEM nodata value (e.g. 32767)")
     world.add_argument("--science-scale", type=float, help="scale applied to stored science values")
@@ -48,23 +54,39 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     world.add_argument("--swath-m", type=float, help="GeoTIFF: planning swath edge length, metres")
     world.add_argument("--spacing-m", type=float, help="GeoTIFF: planning grid spacing, metres")
     world.add_argument(
-        "--terrain-option", action="append", default=[], metavar="KEY=VALUE", help="terrain option (repeatable)"
+        "--terrain-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="terrain option (repeatable)",
     )
     method = parser.add_argument_group("method")
     method.add_argument("--model", default="gp", help="gp, bnn, module:Class or file.py:Class; default gp")
     method.add_argument(
-        "--strategy", default="active", help="snake, spiral, active, module:Class or file.py:Class; default active"
+        "--strategy",
+        default="active",
+        help="snake, spiral, active, module:Class or file.py:Class; default active",
     )
-    method.add_argument("--horizon", choices=("nn", "local", "global"), help="active learner's prediction horizon")
+    method.add_argument(
+        "--horizon", choices=("nn", "local", "global"), help="active learner's prediction horizon"
+    )
     method.add_argument("--stride", type=int, help="science-blind d_sample in cells (default: the terrain's)")
-    method.add_argument("--model-option", action="append", default=[], metavar="KEY=VALUE", help="e.g. iterations=1000")
+    method.add_argument(
+        "--model-option", action="append", default=[], metavar="KEY=VALUE", help="e.g. iterations=1000"
+    )
     method.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
     episode = parser.add_argument_group("episode")
     episode.add_argument("--samples", type=_non_negative_int, help="total samples, the seed samples included")
-    episode.add_argument("--seed-samples", type=_non_negative_int, default=10, help="samples before the first fit")
-    episode.add_argument("--noise", type=_variance, default=0.0, metavar="VARIANCE", help="measurement noise variance")
+    episode.add_argument(
+        "--seed-samples", type=_non_negative_int, default=10, help="samples before the first fit"
+    )
+    episode.add_argument(
+        "--noise", type=_variance, default=0.0, metavar="VARIANCE", help="measurement noise variance"
+    )
     episode.add_argument("--seed", type=_non_negative_int, default=0)
-    episode.add_argument("--mode", default="grid", help="how the rover moves: grid (teleport to the planned cell)")
+    episode.add_argument(
+        "--mode", default="grid", help="how the rover moves: grid (teleport to the planned cell)"
+    )
     output = parser.add_argument_group("output")
     output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     output.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -129,7 +151,9 @@ def _summary(document: dict, out: Path) -> str:
     lines = [
         f"{document['model']} + {document['strategy']} {document['strategy_options']} on {document['terrain']}, "
         f"{document['mode']} mode, seed {document['seed']}, {len(document['samples'])} samples",
-        f"  final RMS error over the grid:  {fitted[-1]:.4f}" if fitted else "  no model fit (too few samples)",
+        f"  final RMS error over the grid:  {fitted[-1]:.4f}"
+        if fitted
+        else "  no model fit (too few samples)",
     ]
     if convergence["converged"]:
         lines.append(
@@ -163,13 +187,17 @@ def _demo(args: argparse.Namespace) -> int:
         while out.exists():
             suffix += 1
             out = Path("runs") / f"demo-{stamp}-{suffix}"
-    config = RunConfig(terrain="parabola", model="gp", strategy="active", horizon="local", samples=DEMO_SAMPLES)
+    config = RunConfig(
+        terrain="parabola", model="gp", strategy="active", horizon="local", samples=DEMO_SAMPLES
+    )
     print(
         "rover-sim demo: a Gaussian-process active learner explores the parabola, stepping one cell at a time\n"
         "toward the most uncertain place within its local horizon (grid mode: the rover moves cell to cell).\n",
         flush=True,
     )
-    document = execute(config, out, overwrite=args.overwrite, callbacks=[] if args.quiet else [ProgressBar("demo")])
+    document = execute(
+        config, out, overwrite=args.overwrite, callbacks=[] if args.quiet else [ProgressBar("demo")]
+    )
     print(_summary(document, out))
     return 0
 
@@ -203,7 +231,9 @@ def _parser() -> argparse.ArgumentParser:
     listing.set_defaults(handler=_list)
     run = commands.add_parser("run", help="run one exploration episode into --out DIR")
     _add_run_options(run)
-    run.add_argument("--out", required=True, metavar="DIR", help="run folder to write (metrics.json, prediction.npz)")
+    run.add_argument(
+        "--out", required=True, metavar="DIR", help="run folder to write (metrics.json, prediction.npz)"
+    )
     run.set_defaults(handler=_run)
     demo = commands.add_parser("demo", help="a short run on the parabola, written under runs/")
     demo.add_argument("--out", metavar="DIR", help="run folder (default: a new folder under runs/)")

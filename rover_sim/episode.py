@@ -230,7 +230,9 @@ def run_episode(
         if waypoint is None:
             # An unusable proposal never reaches the rover: take the nearest unsampled cell.
             free = np.flatnonzero(~observation.sampled_mask)
-            waypoint = terrain.grid_xy_m[free[np.argmin(np.sum((terrain.grid_xy_m[free] - position) ** 2, 1))]]
+            waypoint = terrain.grid_xy_m[
+                free[np.argmin(np.sum((terrain.grid_xy_m[free] - position) ** 2, 1))]
+            ]
         move = mover.move(waypoint)
         position = np.asarray(move.xy_m, dtype=np.float64)
         truth = float(terrain.science_at(position))

@@ -83,7 +83,9 @@ def resolve(spec: str, registry: Mapping[str, str], kind: str, *, plugins: bool 
     except ModuleNotFoundError as error:
         raise UserError(f"{kind} module {location!r} cannot be imported: {error}") from error
     except Exception as error:  # noqa: BLE001
-        raise UserError(f"{kind} module {location!r} raised {type(error).__name__} on import: {error}") from error
+        raise UserError(
+            f"{kind} module {location!r} raised {type(error).__name__} on import: {error}"
+        ) from error
     return _attribute(module, attribute, f"{kind} module {location!r}")
 
 
@@ -140,7 +142,9 @@ def make_model(spec: str, *, seed: int, **options: Any) -> models.Model:
     return build(factory, options, "model", spec, offered={"seed": seed})
 
 
-def make_strategy(spec: str, *, offered: Mapping[str, Any] | None = None, **options: Any) -> strategies.Strategy:
+def make_strategy(
+    spec: str, *, offered: Mapping[str, Any] | None = None, **options: Any
+) -> strategies.Strategy:
     """A strategy by registry name or plugin spec. ``offered`` options go only where accepted."""
     factory = resolve(spec, strategies.REGISTRY, "strategy")
     strategy = build(factory, options, "strategy", spec, offered=offered)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -16,7 +17,7 @@ import numpy as np
 
 from rover_sim.episode import DEFAULT_SEED_SAMPLES, EpisodeCallback, EpisodeResult, Sample, run_episode
 from rover_sim.errors import UserError
-from rover_sim.registry import make_model, make_strategy, make_terrain
+from rover_sim.registry import build, make_model, make_strategy, make_terrain
 from terrains.base import Terrain
 
 __all__ = ["RunConfig", "load_terrain", "execute", "metrics_document", "write_json_atomic", "MODES"]
@@ -69,15 +70,8 @@ def load_terrain(config: RunConfig) -> Terrain:
     if config.dem:
         from terrains.geotiff import terrain_from_geotiff
 
-        from rover_sim.registry import build
-
-        return build(
-            lambda **options: terrain_from_geotiff(config.dem, config.science, **options),
-            config.terrain_options,
-            "GeoTIFF terrain",
-            config.dem,
-            offered={},
-        )
+        factory = functools.partial(terrain_from_geotiff, config.dem, config.science)
+        return build(factory, config.terrain_options, "GeoTIFF terrain", config.dem)
     return make_terrain(config.terrain, **config.terrain_options)
 
 
@@ -188,7 +182,9 @@ def prepare_out_dir(out: Path, *, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise UserError(f"output path {str(out)!r} exists and is not a folder")
     if (out / "metrics.json").exists() and not overwrite:
-        raise UserError(f"{str(out)!r} already holds a run (metrics.json); pass --overwrite or choose another --out")
+        raise UserError(
+            f"{str(out)!r} already holds a run (metrics.json); pass --overwrite or choose another --out"
+        )
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"
@@ -207,7 +203,9 @@ class ProgressBar(EpisodeCallback):
     def on_start(self, terrain, grid, start_xy_m, total) -> None:  # type: ignore[no-untyped-def]
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, desc=self.label, unit="sample", file=sys.stderr, mininterval=0.5, leave=False)
+        self.bar = tqdm(
+            total=total, desc=self.label, unit="sample", file=sys.stderr, mininterval=0.5, leave=False
+        )
 
     def on_sample(self, sample, rms, mean_variance) -> None:  # type: ignore[no-untyped-def]
         if rms is not None:

@@ -65,7 +65,9 @@ def _mean_sd(values: list[float], digits: int = 3) -> str:
 def summarise(documents: list[dict]) -> list[dict]:
     """One row per terrain x model x strategy with the paper's metrics over trials."""
     rows = []
-    keys = sorted({(d["terrain"], d["model"], d["_label"]) for d in documents}, key=lambda k: (k[0], k[2], k[1]))
+    keys = sorted(
+        {(d["terrain"], d["model"], d["_label"]) for d in documents}, key=lambda k: (k[0], k[2], k[1])
+    )
     for terrain, model, label in keys:
         group = [d for d in documents if (d["terrain"], d["model"], d["_label"]) == (terrain, model, label)]
         unit = group[0]["metres_per_unit"]
@@ -113,10 +115,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--strategies", default=",".join(STRATEGIES), help=f"from: {', '.join(STRATEGIES)}")
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--samples", type=int, help="samples per trial (default: the paper's count)")
-    parser.add_argument("--bnn-iterations", type=int, default=1000, help="Adam iterations per sample (paper: 10000)")
+    parser.add_argument(
+        "--bnn-iterations", type=int, default=1000, help="Adam iterations per sample (paper: 10000)"
+    )
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default="runs/reproduce-paper", help="folder for the trials' run folders")
-    parser.add_argument("--smoke", action="store_true", help="a tiny version: 16 samples, 1 seed, 50 BNN iterations")
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny version: 16 samples, 1 seed, 50 BNN iterations"
+    )
     args = parser.parse_args(argv)
 
     if args.smoke:
@@ -124,7 +130,10 @@ def main(argv: list[str] | None = None) -> int:
     labels = [s.strip() for s in args.strategies.split(",") if s.strip()]
     unknown = [s for s in labels if s not in STRATEGIES]
     if unknown:
-        print(f"reproduce_paper: unknown strategy {unknown[0]!r}; expected one of {', '.join(STRATEGIES)}", file=sys.stderr)
+        print(
+            f"reproduce_paper: unknown strategy {unknown[0]!r}; expected one of {', '.join(STRATEGIES)}",
+            file=sys.stderr,
+        )
         return 2
     if args.bnn_iterations < 1 or args.workers < 1:
         print("reproduce_paper: --bnn-iterations and --workers must be >= 1", file=sys.stderr)

@@ -278,7 +278,9 @@ def terrain_from_rasters(
         )
     margin = grid_spacing_m if margin_m is None else margin_m
     driving = elevation.crop(cx - half - margin, cx + half + margin, cy - half - margin, cy + half + margin)
-    field_raster = science.crop(cx - half - margin, cx + half + margin, cy - half - margin, cy + half + margin)
+    field_raster = science.crop(
+        cx - half - margin, cx + half + margin, cy - half - margin, cy + half + margin
+    )
     truth = values[keep]
     grid_xy = local_xy[keep]
     return Terrain(

@@ -156,3 +156,37 @@ def test_corrupt_and_all_nodata_geotiffs_are_clear_errors(tmp_path):
     empty = tmp_path / "empty.tif"
     write_geotiff(empty, Raster(np.full((20, 20), np.nan), 0.0, 0.0, 250.0, 250.0), nodata=-9999.0)
     assert_user_error(rover_sim("run", "--dem", str(empty), "--out", str(tmp_path / "b")), "nodata")
+
+
+def test_geotiff_terrain_runs_and_rasters_that_do_not_overlap_are_an_error(tmp_path):
+    import numpy as np
+
+    from terrains.base import Raster
+    from terrains.geotiff import write_crater_geotiffs, write_geotiff
+
+    dem, science = write_crater_geotiffs(tmp_path, swath_m=3000.0, seed=0)
+    out = tmp_path / "run"
+    result = rover_sim(
+        "run", "--dem", str(dem), "--science", str(science), "--dem-scale", "0.5", "--dem-nodata", "32767",
+        "--science-nodata", "-9999", "--samples", "12", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    document = json.loads((out / "metrics.json").read_text())
+    assert document["grid_spacing_m"] == 250.0
+
+    far = tmp_path / "far.tif"
+    write_geotiff(far, Raster(np.ones((10, 10)), 1e7, 1e7, 250.0, 250.0))
+    assert_user_error(
+        rover_sim(
+            "run",
+            "--dem",
+            str(dem),
+            "--science",
+            str(far),
+            "--dem-scale",
+            "0.5",
+            "--out",
+            str(tmp_path / "x"),
+        ),
+        "overlap",
+    )

@@ -20,9 +20,7 @@ def _without_timings(document: dict) -> dict:
 
 
 def test_loop_fits_from_the_tenth_sample_and_scores_every_step(small_parabola):
-    result = run_episode(
-        small_parabola, NearestNeighbourModel(), make_strategy("active"), seed=1, samples=30
-    )
+    result = run_episode(small_parabola, NearestNeighbourModel(), make_strategy("active"), seed=1, samples=30)
     assert result.rms[:9] == [None] * 9
     assert all(e is not None and e >= 0 for e in result.rms[9:])
     assert result.fit_seconds[9] is not None
@@ -84,7 +82,9 @@ def test_metrics_json_same_seed_same_record_other_seed_different(tmp_path):
     again = execute(config, tmp_path / "b")
     other = execute(RunConfig(**{**config.__dict__, "seed": 1}), tmp_path / "c")
     on_disk = json.loads((tmp_path / "a" / "metrics.json").read_text())
-    assert _without_timings(on_disk) == _without_timings(json.loads((tmp_path / "b" / "metrics.json").read_text()))
+    assert _without_timings(on_disk) == _without_timings(
+        json.loads((tmp_path / "b" / "metrics.json").read_text())
+    )
     assert _without_timings(first) == _without_timings(again)
     assert other["samples"] != first["samples"]
     assert other["rms"] != first["rms"]

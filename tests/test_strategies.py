@@ -53,7 +53,10 @@ def test_active_learner_moves_one_cell_at_a_time(small_parabola, horizon):
 
 
 def test_active_learner_seeding_is_a_random_walk_that_depends_on_the_seed(small_parabola):
-    walks = {tuple(s.cell for s in _run(small_parabola, "active", {}, seed=k, samples=10).samples) for k in range(5)}
+    walks = {
+        tuple(s.cell for s in _run(small_parabola, "active", {}, seed=k, samples=10).samples)
+        for k in range(5)
+    }
     assert len(walks) == 5
 
 

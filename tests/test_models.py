@@ -1,0 +1,462 @@
+"""Tests of the oracle models: the `Model` contract for every registered model, then checks
+specific to the GP and the MC-dropout network, and learning checks on the parabola."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import models
+from models.base import Model, ModelError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Options that keep each model fast in contract tests (the BNN's defaults take seconds).
+FAST: dict[str, dict[str, object]] = {
+    "gp": {},
+    "bnn": {"iterations": 200, "mc_samples": 100},
+}
+
+#: Options for checks that need a model that has actually learned something.
+TRAINED: dict[str, dict[str, object]] = {
+    "gp": {},
+    "bnn": {"iterations": 3000, "mc_samples": 200},
+}
+
+
+def model_class(name: str) -> type[Model]:
+    module_name, attribute = models.REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module_name), attribute)
+
+
+def make(name: str, **options: object) -> Model:
+    return model_class(name)(**{**FAST[name], **options})
+
+
+def parabola_data(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """n uniform points of [-1, 1]^2 and y = x1^2 + x2^2."""
+    X = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n, 2))
+    return X, (X**2).sum(axis=1)
+
+
+def grid(half: float = 1.0, size: int = 21) -> np.ndarray:
+    """(size^2, 2) grid of [-half, half]^2."""
+    axis = np.linspace(-half, half, size)
+    return np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)
+
+
+FAR = np.array(
+    [[3.0, 3.0], [-3.0, 3.0], [3.0, -3.0], [-3.0, -3.0], [3.0, 0.0], [0.0, 3.0], [-3.0, 0.0], [0.0, -3.0]]
+)
+
+NAMES = sorted(models.REGISTRY)
+
+
+# -- registry -----------------------------------------------------------------------------
+
+
+def test_registry_describes_every_model() -> None:
+    assert set(models.DESCRIPTIONS) == set(models.REGISTRY)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_entry_point_is_a_model_with_its_name(name: str) -> None:
+    cls = model_class(name)
+    assert issubclass(cls, Model)
+    assert cls.name == name
+
+
+def test_importing_models_imports_no_torch() -> None:
+    code = "import sys, models; assert 'torch' not in sys.modules and 'gpytorch' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
+
+
+# -- the Model contract, for every registered model -----------------------------------------
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_predict_shapes_dtype_and_range(name: str) -> None:
+    X, y = parabola_data(20)
+    model = make(name)
+    model.fit(X, y)
+    mean, variance = model.predict(grid(size=7))
+    for array in (mean, variance):
+        assert array.shape == (49,)
+        assert array.dtype == np.float64
+        assert np.all(np.isfinite(array))
+    assert np.all(variance >= 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_same_seed_same_data_same_predictions(name: str) -> None:
+    X, y = parabola_data(20)
+    runs = []
+    for _ in range(2):
+        model = make(name, seed=3)
+        model.fit(X[:10], y[:10])  # two fits: warm starts must replay identically too
+        model.fit(X, y)
+        runs.append(model.predict(grid(size=7)))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_global_random_state_is_untouched(name: str) -> None:
+    X, y = parabola_data(15)
+    torch_state, numpy_state = torch.random.get_rng_state(), np.random.get_state()  # noqa: NPY002
+    model = make(name)
+    model.fit(X, y)
+    model.predict(grid(size=5))
+    assert torch.equal(torch.random.get_rng_state(), torch_state)
+    after = np.random.get_state()  # noqa: NPY002 - the legacy global state is the point
+    assert (
+        after[0] == numpy_state[0]
+        and np.array_equal(after[1], numpy_state[1])
+        and after[2:] == numpy_state[2:]
+    )
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_variance_is_lower_at_training_points_than_far_away(name: str) -> None:
+    X, y = parabola_data(30)
+    model = make(name, **TRAINED[name])
+    model.fit(X, y)
+    _, at_data = model.predict(X)
+    _, far = model.predict(FAR)
+    if name == "gp":
+        assert at_data.max() < far.min()
+    else:
+        # MC dropout's spread grows only mildly away from the data; on average it does.
+        assert at_data.mean() < far.mean()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fit_on_one_point(name: str) -> None:
+    model = make(name)
+    model.fit(np.array([[0.2, -0.4]]), np.array([0.2]))
+    mean, variance = model.predict(grid(size=3))
+    assert np.all(np.isfinite(mean)) and np.all(np.isfinite(variance)) and np.all(variance >= 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_predict_on_no_points(name: str) -> None:
+    model = make(name)
+    model.fit(*parabola_data(5))
+    mean, variance = model.predict(np.zeros((0, 2)))
+    assert mean.shape == variance.shape == (0,)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_options_round_trip(name: str) -> None:
+    model = make(name, seed=7)
+    options = model.options()
+    assert options["seed"] == 7
+    rebuilt = model_class(name)(**options)
+    assert rebuilt.options() == options
+
+
+COMMON_BAD_OPTIONS = [
+    ("seed", -1),
+    ("seed", 1.5),
+    ("iterations", 0),
+    ("iterations", 2.5),
+    ("iterations", True),
+    ("iterations", "many"),
+    ("learning_rate", 0.0),
+    ("learning_rate", -0.1),
+    ("learning_rate", math.nan),
+    ("learning_rate", math.inf),
+    ("learning_rate", "fast"),
+]
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("option", "value"), COMMON_BAD_OPTIONS)
+def test_bad_options_raise_model_error_naming_them(name: str, option: str, value: object) -> None:
+    with pytest.raises(ModelError, match=option):
+        model_class(name)(**{option: value})
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("dropout", 1.0),
+        ("dropout", -0.01),
+        ("l2", -1e-5),
+        ("l2", math.nan),
+        ("mc_samples", 1),
+        ("hidden", ()),
+        ("hidden", (50, 0)),
+        ("hidden", "50,x"),
+        ("hidden", 50),
+        ("warm_start", "yes"),
+    ],
+)
+def test_bad_bnn_options_raise_model_error_naming_them(option: str, value: object) -> None:
+    with pytest.raises(ModelError, match=option.split("_")[0]):
+        model_class("bnn")(**{option: value})
+
+
+def test_integral_floats_and_comma_strings_are_accepted_as_options() -> None:
+    # A command line gives "1e4" as a float and "50,50" as a string.
+    model = model_class("bnn")(iterations=1e4, hidden="50,50")
+    assert model.options()["iterations"] == 10_000 and model.options()["hidden"] == (50, 50)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_bad_training_data_raise_model_error(name: str) -> None:
+    X, y = parabola_data(10)
+    model = make(name)
+    bad = [
+        (X[:, 0], y),  # 1-D inputs
+        (X[None], y),  # 3-D inputs
+        (X, y[:-1]),  # length mismatch
+        (X, y[:, None]),  # 2-D targets
+        (np.zeros((0, 2)), np.zeros(0)),  # no data
+        (np.where(np.eye(10, 2, dtype=bool), np.nan, X), y),  # NaN input
+        (X, np.where(np.arange(10) == 3, np.inf, y)),  # infinite target
+        (np.full((10, 2), "a"), y),  # not numbers
+    ]
+    for inputs, targets in bad:
+        with pytest.raises(ModelError):
+            model.fit(inputs, targets)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_bad_prediction_inputs_raise_model_error(name: str) -> None:
+    model = make(name)
+    with pytest.raises(ModelError, match="before fit"):
+        model.predict(grid(size=3))
+    model.fit(*parabola_data(10))
+    for inputs in (np.zeros(3), np.zeros((4, 3)), np.array([[0.0, np.nan]])):
+        with pytest.raises(ModelError):
+            model.predict(inputs)
+
+
+# -- GP specifics ---------------------------------------------------------------------------
+
+
+def test_gp_reports_a_finite_loss_and_refits_from_scratch() -> None:
+    X, y = parabola_data(25)
+    fresh = make("gp")
+    fresh.fit(X, y)
+    reused = make("gp")
+    reused.fit(X[:8] + 0.5, y[:8] * 3)  # an unrelated earlier fit must leave no trace
+    reused.fit(X, y)
+    assert math.isfinite(fresh.last_loss)
+    np.testing.assert_array_equal(fresh.predict(FAR)[1], reused.predict(FAR)[1])
+    assert fresh.last_loss == reused.last_loss
+
+
+def test_gp_survives_repeated_inputs() -> None:
+    model = make("gp")
+    model.fit(np.zeros((40, 2)), np.ones(40))
+    mean, variance = model.predict(grid(size=3))
+    assert np.all(np.isfinite(mean)) and np.all(variance >= 0)
+
+
+def test_gp_falls_back_to_more_jitter_when_cholesky_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    from linear_operator.utils.errors import NotPSDError
+
+    import models.gp as gp
+
+    real_train = gp.GPModel._train
+    tried: list[float | None] = []
+
+    def failing_without_jitter(self: gp.GPModel, x: torch.Tensor, y: torch.Tensor, jitter: float | None):
+        tried.append(jitter)
+        if jitter is None:
+            raise NotPSDError("simulated failure")
+        return real_train(self, x, y, jitter)
+
+    monkeypatch.setattr(gp.GPModel, "_train", failing_without_jitter)
+    model = gp.GPModel()
+    model.fit(*parabola_data(10))
+    assert tried == [None, 1e-6] and model.last_jitter == 1e-6
+    assert np.all(np.isfinite(model.predict(grid(size=3))[0]))
+
+
+def test_gp_gives_a_clear_error_when_every_jitter_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    from linear_operator.utils.errors import NotPSDError
+
+    import models.gp as gp
+
+    def always_failing(self: gp.GPModel, x: torch.Tensor, y: torch.Tensor, jitter: float | None):
+        raise NotPSDError("simulated failure")
+
+    monkeypatch.setattr(gp.GPModel, "_train", always_failing)
+    model = gp.GPModel()
+    with pytest.raises(ModelError, match="jitter"):
+        model.fit(*parabola_data(10))
+    with pytest.raises(ModelError, match="before fit"):
+        model.predict(grid(size=3))
+
+
+# -- BNN specifics --------------------------------------------------------------------------
+
+
+def test_bnn_other_seed_other_predictions() -> None:
+    X, y = parabola_data(20)
+    predictions = []
+    for seed in (0, 1):
+        model = make("bnn", seed=seed)
+        model.fit(X, y)
+        predictions.append(model.predict(grid(size=7)))
+    assert not np.array_equal(predictions[0][0], predictions[1][0])
+    assert not np.array_equal(predictions[0][1], predictions[1][1])
+
+
+def test_bnn_predict_is_repeatable() -> None:
+    model = make("bnn")
+    model.fit(*parabola_data(20))
+    first, second = model.predict(grid(size=7)), model.predict(grid(size=7))
+    np.testing.assert_array_equal(first[0], second[0])
+    np.testing.assert_array_equal(first[1], second[1])
+
+
+def test_bnn_warm_start_continues_and_cold_start_does_not() -> None:
+    X, y = parabola_data(20)
+    warm, cold, once = make("bnn"), make("bnn", warm_start=False), make("bnn", warm_start=False)
+    for model in (warm, cold):
+        model.fit(X, y)
+    first_warm_loss = warm.last_loss
+    for model in (warm, cold, once):
+        model.fit(X, y)
+    # Cold starts forget history: two fits equal one.
+    np.testing.assert_array_equal(cold.predict(FAR)[0], once.predict(FAR)[0])
+    # Warm starts keep training: different from one fit, and further down the loss.
+    assert not np.array_equal(warm.predict(FAR)[0], once.predict(FAR)[0])
+    assert warm.last_loss < first_warm_loss
+
+
+def test_bnn_warm_start_rejects_a_change_of_input_dimension() -> None:
+    model = make("bnn")
+    model.fit(*parabola_data(10))
+    with pytest.raises(ModelError, match="d = 3"):
+        model.fit(np.zeros((5, 3)), np.zeros(5))
+
+
+def test_bnn_without_dropout_has_zero_variance() -> None:
+    model = make("bnn", dropout=0.0)
+    model.fit(*parabola_data(10))
+    mean, variance = model.predict(grid(size=5))
+    assert np.all(np.isfinite(mean)) and np.all(variance == 0)
+
+
+def test_bnn_drop_positions_are_a_bernoulli_process() -> None:
+    from models.bnn import _drop_positions
+
+    generator = torch.Generator().manual_seed(0)
+    for p, count in ((0.01, 200_000), (0.3, 50_000), (0.9, 20_000)):
+        positions = _drop_positions(count, p, generator)
+        assert positions.dtype == torch.int64
+        assert torch.all(positions[1:] > positions[:-1]) and positions[0] >= 0 and positions[-1] < count
+        # Binomial(count, p): the rate is within 5 standard deviations of p.
+        assert abs(len(positions) - count * p) < 5 * math.sqrt(count * p * (1 - p))
+    # Tiny counts (top-up path and empty results) stay in range.
+    for count in (1, 2, 5):
+        positions = _drop_positions(count, 0.5, generator)
+        assert len(positions) <= count and (len(positions) == 0 or positions[-1] < count)
+
+
+def test_bnn_hand_written_gradient_matches_autograd() -> None:
+    from models.bnn import _objective_gradient, _train_masks
+
+    model = make("bnn", iterations=50)
+    X, y = parabola_data(30)
+    model.fit(X, y)  # move away from the initial weights
+    layout, params = model._layout, model._params.clone()
+    x = torch.from_numpy(X).float()
+    target = torch.from_numpy(y).float().unsqueeze(1)
+    masks = _train_masks(30, model.hidden, 0.2, torch.Generator().manual_seed(1))
+    l2 = 1e-3  # large enough that a mistake in the L2 term would show
+
+    grad = torch.zeros_like(params)
+    grad_w, grad_b = layout.split(grad)
+    weights, biases = layout.split(params)
+    _objective_gradient(weights, biases, x, target, masks, grad_w, grad_b)
+    grad[: layout.n_weights] += 2 * l2 * params[: layout.n_weights]
+
+    reference = params.clone().requires_grad_()
+    ref_w, ref_b = layout.split(reference)
+    h = x
+    for layer in range(len(ref_w)):
+        h = torch.nn.functional.linear(h, ref_w[layer], ref_b[layer])
+        if layer < len(ref_w) - 1:
+            h = torch.sigmoid(h) * masks[layer]
+    objective = torch.mean((h - target) ** 2) + l2 * sum((w**2).sum() for w in ref_w)
+    objective.backward()
+    torch.testing.assert_close(grad, reference.grad, rtol=1e-4, atol=1e-7)
+
+
+def test_bnn_adam_matches_torch_adam() -> None:
+    from models.bnn import _Adam
+
+    generator = torch.Generator().manual_seed(0)
+    start = torch.randn(40, generator=generator)
+    ours = start.clone()
+    theirs = start.clone().requires_grad_()
+    adam = _Adam(ours, 1e-2)
+    reference = torch.optim.Adam([theirs], lr=1e-2)
+    for _ in range(30):
+        gradient = torch.randn(40, generator=generator)
+        adam.step(gradient)
+        theirs.grad = gradient.clone()
+        reference.step()
+    torch.testing.assert_close(ours, theirs.detach(), rtol=1e-5, atol=1e-7)
+
+
+def test_bnn_mc_moments_match_a_dense_mask_reference() -> None:
+    # predict() zeroes dropped units in place and folds 1/(1-p) into the next weights; a
+    # plain dense-mask Monte Carlo over the same weights must agree statistically.
+    model = make("bnn", iterations=300, dropout=0.2, mc_samples=4000)
+    model.fit(*parabola_data(20))
+    points = grid(size=4)
+    mean, variance = model.predict(points)
+
+    weights, biases = model._layout.split(model._params)
+    generator = torch.Generator().manual_seed(123)
+    h = torch.from_numpy(points).float().expand(4000, -1, -1)
+    with torch.no_grad():
+        for layer in range(len(weights)):
+            h = torch.nn.functional.linear(h, weights[layer], biases[layer])
+            if layer < len(weights) - 1:
+                keep = torch.rand(h.shape, generator=generator) >= 0.2
+                h = torch.sigmoid(h) * keep / 0.8
+    samples = h.squeeze(-1).double().numpy()
+    reference_mean, reference_variance = samples.mean(axis=0), samples.var(axis=0)
+    # Standard errors with 4000 passes each: mean ~ sd / 63, variance ~ 2-5 %.
+    np.testing.assert_allclose(mean, reference_mean, atol=5 * np.sqrt(2 * reference_variance.max() / 4000))
+    np.testing.assert_allclose(variance, reference_variance, rtol=0.2)
+
+
+# -- learning -------------------------------------------------------------------------------
+
+
+def rms_on_parabola_grid(model: Model) -> float:
+    points = grid()
+    mean, _ = model.predict(points)
+    return float(np.sqrt(np.mean((mean - (points**2).sum(axis=1)) ** 2)))
+
+
+def test_gp_learns_the_parabola() -> None:
+    model = make("gp", seed=0)
+    model.fit(*parabola_data(60))
+    # Measured 0.0069 (data seed 0); 0.0125-0.0162 on data seeds 1-2.
+    assert rms_on_parabola_grid(model) < 0.05
+
+
+def test_bnn_learns_the_parabola() -> None:
+    model = make("bnn", seed=0, iterations=3000, mc_samples=200)
+    model.fit(*parabola_data(60))
+    # A constant predictor scores 0.46. Measured 0.061 (model seeds 1-4: 0.052-0.096) on
+    # this data set. Other data sets can sit on sigmoid's early plateau (0.29-0.36) after
+    # 3000 steps; 10,000 steps bring them all under 0.09.
+    assert rms_on_parabola_grid(model) < 0.15
