@@ -8,12 +8,11 @@ on Townsend, gentle enough for a small planetary rover.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 
-from terrains.base import Raster, Terrain, TerrainError, lattice_axis, terrain_from_rasters
+from terrains.base import Raster, Terrain, TerrainError, lattice_axis, positive_number, terrain_from_rasters
 
 __all__ = ["parabola", "townsend", "parabola_field", "townsend_field"]
 
@@ -28,13 +27,6 @@ def townsend_field(x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return -(np.cos((x1 - 0.1) * x2) ** 2) - x1 * np.sin(3 * x1 + x2)
 
 
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise TerrainError(f"{name} must be a positive number, got {value!r}")
-    return value
-
-
 def _analytic(
     name: str,
     function: Callable[[np.ndarray, np.ndarray], np.ndarray],
@@ -46,9 +38,9 @@ def _analytic(
     grid_size: int,
     science_blind_stride: int,
 ) -> Terrain:
-    metres_per_unit = _positive("metres_per_unit", metres_per_unit)
-    vertical_scale_m = _positive("vertical_scale_m", vertical_scale_m)
-    resolution_m = _positive("resolution_m", resolution_m)
+    metres_per_unit = positive_number("metres_per_unit", metres_per_unit)
+    vertical_scale_m = positive_number("vertical_scale_m", vertical_scale_m)
+    resolution_m = positive_number("resolution_m", resolution_m)
     if int(grid_size) != grid_size or grid_size < 3:
         raise TerrainError(f"grid_size must be an integer of at least 3, got {grid_size!r}")
     grid_size = int(grid_size)

@@ -13,7 +13,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Raster", "Terrain", "TerrainError", "terrain_from_rasters", "lattice_axis"]
+__all__ = [
+    "Raster",
+    "Terrain",
+    "TerrainError",
+    "lattice_axis",
+    "overlap_extent_m",
+    "positive_number",
+    "swath_centre_m",
+    "terrain_from_rasters",
+]
 
 
 class TerrainError(ValueError):
@@ -299,3 +308,62 @@ def terrain_from_rasters(
         origin_world_m=np.array([cx, cy]),
         **terrain_fields,  # type: ignore[arg-type]
     )
+
+
+def positive_number(name: str, value: object) -> float:
+    """``value`` as a finite float > 0, or TerrainError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TerrainError(f"{name} must be a positive number, got {value!r}")
+    number = float(value)
+    if not (math.isfinite(number) and number > 0):
+        raise TerrainError(f"{name} must be a positive number, got {value!r}")
+    return number
+
+
+def overlap_extent_m(
+    a: Raster, b: Raster, *, labels: tuple[str, str] = ("elevation", "science")
+) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max) shared by the node extents of two rasters, metres.
+
+    Raises:
+        TerrainError: the rasters do not overlap; the message gives both extents.
+    """
+    ax0, ax1, ay0, ay1 = a.extent_m
+    bx0, bx1, by0, by1 = b.extent_m
+    x_min, x_max = max(ax0, bx0), min(ax1, bx1)
+    y_min, y_max = max(ay0, by0), min(ay1, by1)
+    if x_min > x_max or y_min > y_max:
+        raise TerrainError(
+            f"the {labels[0]} raster (x {ax0:.1f}..{ax1:.1f} m, y {ay0:.1f}..{ay1:.1f} m) and the "
+            f"{labels[1]} raster (x {bx0:.1f}..{bx1:.1f} m, y {by0:.1f}..{by1:.1f} m) do not overlap"
+        )
+    return x_min, x_max, y_min, y_max
+
+
+def swath_centre_m(
+    elevation: Raster, science: Raster, *, labels: tuple[str, str] = ("elevation", "science")
+) -> tuple[float, float]:
+    """The paper's swath centre: the science node nearest the mean position of valid DEM data.
+
+    Only DEM nodes with data inside the overlap of the two rasters count. The science
+    node is searched in the whole science raster (it need not have data itself).
+
+    Returns:
+        (x, y) of that science node, metres, in the rasters' frame.
+    Raises:
+        TerrainError: the rasters do not overlap, or the DEM has no data in the overlap.
+    """
+    x_min, x_max, y_min, y_max = overlap_extent_m(elevation, science, labels=labels)
+    x, y = elevation.x_m, elevation.y_m
+    columns = (x >= x_min) & (x <= x_max)
+    rows = (y >= y_min) & (y <= y_max)
+    valid = np.isfinite(elevation.values[np.ix_(rows, columns)])
+    count = int(valid.sum())
+    if count == 0:
+        raise TerrainError(f"the {labels[0]} raster has no data where it overlaps the {labels[1]} raster")
+    mean_x = float(valid.sum(axis=0) @ x[columns]) / count
+    mean_y = float(valid.sum(axis=1) @ y[rows]) / count
+    science_rows, science_cols = science.shape
+    col = int(np.clip(np.round((mean_x - science.x0_m) / science.dx_m), 0, science_cols - 1))
+    row = int(np.clip(np.round((mean_y - science.y0_m) / science.dy_m), 0, science_rows - 1))
+    return float(science.x_m[col]), float(science.y_m[row])

@@ -29,8 +29,15 @@ from pathlib import Path
 import numpy as np
 import tifffile
 
-from terrains.base import Raster, Terrain, TerrainError, terrain_from_rasters
-from terrains.lunar import LUNAR_GRAVITY_M_S2, generate_crater_rasters, overlap_extent_m, swath_centre_m
+from terrains.base import (
+    Raster,
+    Terrain,
+    TerrainError,
+    overlap_extent_m,
+    swath_centre_m,
+    terrain_from_rasters,
+)
+from terrains.lunar import LUNAR_GRAVITY_M_S2, generate_crater_rasters
 
 __all__ = ["read_geotiff", "write_geotiff", "write_crater_geotiffs", "terrain_from_geotiff"]
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from terrains.base import Raster, Terrain, TerrainError, terrain_from_rasters
+from terrains.base import Raster, Terrain, TerrainError, positive_number, swath_centre_m, terrain_from_rasters
 
 __all__ = [
     "CraterLayers",
@@ -40,8 +40,6 @@ __all__ = [
     "generate_crater_rasters",
     "lunar_3km",
     "lunar_6km",
-    "overlap_extent_m",
-    "swath_centre_m",
     "FIELD_NAME",
     "FIELD_UNITS",
 ]
@@ -203,9 +201,9 @@ def generate_crater_layers(
         ``DEM_MARGIN_SCIENCE_CELLS`` science cells on every side, share their outer nodes,
         and every science node is a DEM node.
     """
-    swath_m = _positive("swath_m", swath_m)
-    dem_resolution_m = _positive("dem_resolution_m", dem_resolution_m)
-    science_resolution_m = _positive("science_resolution_m", science_resolution_m)
+    swath_m = positive_number("swath_m", swath_m)
+    dem_resolution_m = positive_number("dem_resolution_m", dem_resolution_m)
+    science_resolution_m = positive_number("science_resolution_m", science_resolution_m)
     seed = _seed(seed)
     dem_per_science = _integer_ratio(science_resolution_m, dem_resolution_m)
     if dem_per_science is None:
@@ -326,67 +324,9 @@ def lunar_6km(*, seed: int = 0, world_scale: float = 1.0) -> Terrain:
     return _lunar("lunar-6km", swath_m=6000.0, default_samples=312, seed=seed, world_scale=world_scale)
 
 
-def overlap_extent_m(
-    a: Raster, b: Raster, *, labels: tuple[str, str] = ("elevation", "science")
-) -> tuple[float, float, float, float]:
-    """(x_min, x_max, y_min, y_max) shared by the node extents of two rasters, metres.
-
-    Raises:
-        TerrainError: the rasters do not overlap; the message gives both extents.
-    """
-    ax0, ax1, ay0, ay1 = a.extent_m
-    bx0, bx1, by0, by1 = b.extent_m
-    x_min, x_max = max(ax0, bx0), min(ax1, bx1)
-    y_min, y_max = max(ay0, by0), min(ay1, by1)
-    if x_min > x_max or y_min > y_max:
-        raise TerrainError(
-            f"the {labels[0]} raster (x {ax0:.1f}..{ax1:.1f} m, y {ay0:.1f}..{ay1:.1f} m) and the "
-            f"{labels[1]} raster (x {bx0:.1f}..{bx1:.1f} m, y {by0:.1f}..{by1:.1f} m) do not overlap"
-        )
-    return x_min, x_max, y_min, y_max
-
-
-def swath_centre_m(
-    elevation: Raster, science: Raster, *, labels: tuple[str, str] = ("elevation", "science")
-) -> tuple[float, float]:
-    """The paper's swath centre: the science node nearest the mean position of valid DEM data.
-
-    Only DEM nodes with data inside the overlap of the two rasters count. The science
-    node is searched in the whole science raster (it need not have data itself).
-
-    Returns:
-        (x, y) of that science node, metres, in the rasters' frame.
-    Raises:
-        TerrainError: the rasters do not overlap, or the DEM has no data in the overlap.
-    """
-    x_min, x_max, y_min, y_max = overlap_extent_m(elevation, science, labels=labels)
-    x, y = elevation.x_m, elevation.y_m
-    columns = (x >= x_min) & (x <= x_max)
-    rows = (y >= y_min) & (y <= y_max)
-    valid = np.isfinite(elevation.values[np.ix_(rows, columns)])
-    count = int(valid.sum())
-    if count == 0:
-        raise TerrainError(f"the {labels[0]} raster has no data where it overlaps the {labels[1]} raster")
-    mean_x = float(valid.sum(axis=0) @ x[columns]) / count
-    mean_y = float(valid.sum(axis=1) @ y[rows]) / count
-    science_rows, science_cols = science.shape
-    col = int(np.clip(np.round((mean_x - science.x0_m) / science.dx_m), 0, science_cols - 1))
-    row = int(np.clip(np.round((mean_y - science.y0_m) / science.dy_m), 0, science_rows - 1))
-    return float(science.x_m[col]), float(science.y_m[row])
-
-
 # ---------------------------------------------------------------------------------------
 # Validation
 # ---------------------------------------------------------------------------------------
-
-
-def _positive(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TerrainError(f"{name} must be a positive number, got {value!r}")
-    number = float(value)
-    if not (math.isfinite(number) and number > 0):
-        raise TerrainError(f"{name} must be a positive number, got {value!r}")
-    return number
 
 
 def _seed(value: object) -> int:

@@ -8,14 +8,13 @@ import numpy as np
 import pytest
 
 import terrains
-from terrains.base import TerrainError
+from terrains.base import TerrainError, swath_centre_m
 from terrains.lunar import (
     PRIMARY_CENTRE_XY_M,
     generate_crater_layers,
     generate_crater_rasters,
     lunar_3km,
     lunar_6km,
-    swath_centre_m,
 )
 
 
