@@ -13,7 +13,7 @@ from rover_sim.errors import USER_ERRORS, UserError
 
 __all__ = ["main"]
 
-DEMO_SAMPLES = 40
+DEMO_SAMPLES = 60
 
 
 def _non_negative_int(text: str) -> int:
@@ -148,8 +148,9 @@ def _summary(document: dict, out: Path) -> str:
     fitted = [e for e in document["rms"] if e is not None]
     convergence = document["convergence"]
     unit = document["metres_per_unit"]
+    options = ", ".join(f"{k} {v}" for k, v in document["strategy_options"].items())
     lines = [
-        f"{document['model']} + {document['strategy']} {document['strategy_options']} on {document['terrain']}, "
+        f"{document['model']} + {document['strategy']} ({options}) on {document['terrain']}, "
         f"{document['mode']} mode, seed {document['seed']}, {len(document['samples'])} samples",
         f"  final RMS error over the grid:  {fitted[-1]:.4f}"
         if fitted
@@ -221,6 +222,41 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _terrain_export(args: argparse.Namespace) -> int:
+    from rover_sim.registry import make_terrain
+
+    if args.format != "geotiff":
+        raise UserError(f"unknown format {args.format!r}; expected geotiff")
+    terrain = make_terrain(args.name, **_options(args.terrain_option))
+    from terrains.geotiff import write_raster_pair
+    from terrains.lunar import FIELD_NAME as LUNAR_FIELD
+
+    out = Path(args.out)
+    names = (f"{terrain.name}_dem.tif", f"{terrain.name}_science.tif")
+    existing = [str(out / n) for n in names if (out / n).exists()]
+    if existing and not args.overwrite:
+        raise UserError(f"{existing[0]!r} exists; pass --overwrite or choose another --out")
+    # Lunar terrains keep the original files' conventions (int16 half-metre DEM).
+    original = terrain.field_name == LUNAR_FIELD
+    dx, dy = terrain.origin_world_m
+    dem, science = write_raster_pair(
+        out,
+        terrain.elevation.shifted(dx, dy),
+        terrain.science.shifted(dx, dy),
+        dem_name=names[0],
+        science_name=names[1],
+        original_conventions=original,
+    )
+    print(f"wrote {dem}\nwrote {science}")
+    scale = " --dem-scale 0.5 --dem-nodata 32767" if original else ""
+    swath = terrain.grid_spacing_m * (terrain.grid_shape[0] - 1)
+    print(
+        f"read them back: rover-sim run --dem {dem} --science {science}{scale} "
+        f"--swath-m {swath:g} --spacing-m {terrain.grid_spacing_m:g} --out DIR"
+    )
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rover-sim",
@@ -240,6 +276,15 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--overwrite", action="store_true")
     demo.add_argument("--quiet", action="store_true")
     demo.set_defaults(handler=_demo)
+    terrain = commands.add_parser("terrain", help="terrain tools")
+    terrain_commands = terrain.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
+    export = terrain_commands.add_parser("export", help="write a terrain's rasters as GeoTIFFs")
+    export.add_argument("name", help="terrain name (see `rover-sim list`)")
+    export.add_argument("--format", default="geotiff", help="geotiff (elevation and science rasters)")
+    export.add_argument("--out", required=True, metavar="DIR")
+    export.add_argument("--terrain-option", action="append", default=[], metavar="KEY=VALUE")
+    export.add_argument("--overwrite", action="store_true")
+    export.set_defaults(handler=_terrain_export)
     return parser
 
 

@@ -212,25 +212,57 @@ def write_crater_geotiffs(
     Returns:
         (dem_path, science_path) inside ``folder`` (created if missing).
     """
-    folder = Path(folder)
     elevation, science = generate_crater_rasters(
         swath_m=swath_m,
         seed=seed,
         dem_resolution_m=dem_resolution_m,
         science_resolution_m=science_resolution_m,
     )
-    folder.mkdir(parents=True, exist_ok=True)
     stem = f"crater_{swath_m:g}m_seed{seed}"
-    dem_path = folder / f"{stem}_dem_{dem_resolution_m:g}m.tif"
-    science_path = folder / f"{stem}_lamp_{science_resolution_m:g}m.tif"
-    write_geotiff(
-        dem_path,
+    return write_raster_pair(
+        folder,
         elevation,
-        dtype=ORIGINAL_DEM_DTYPE,
-        scale=ORIGINAL_DEM_SCALE_M,
-        nodata=ORIGINAL_DEM_NODATA,
+        science,
+        dem_name=f"{stem}_dem_{dem_resolution_m:g}m.tif",
+        science_name=f"{stem}_lamp_{science_resolution_m:g}m.tif",
+        original_conventions=True,
         scale_tags=scale_tags,
     )
+
+
+def write_raster_pair(
+    folder: str | os.PathLike[str],
+    elevation: Raster,
+    science: Raster,
+    *,
+    dem_name: str = "dem.tif",
+    science_name: str = "science.tif",
+    original_conventions: bool = False,
+    scale_tags: bool = False,
+) -> tuple[Path, Path]:
+    """Write an elevation and a science raster as two GeoTIFFs in ``folder``.
+
+    With ``original_conventions`` the DEM is int16 half-metres with nodata 32767 (and no
+    scale tag unless ``scale_tags``), as the original Shoemaker DEM; otherwise float32
+    metres. The science raster is float32 with nodata -9999 either way.
+
+    Returns:
+        (dem_path, science_path) inside ``folder`` (created if missing).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    dem_path, science_path = folder / dem_name, folder / science_name
+    if original_conventions:
+        write_geotiff(
+            dem_path,
+            elevation,
+            dtype=ORIGINAL_DEM_DTYPE,
+            scale=ORIGINAL_DEM_SCALE_M,
+            nodata=ORIGINAL_DEM_NODATA,
+            scale_tags=scale_tags,
+        )
+    else:
+        write_geotiff(dem_path, elevation, dtype="float32", nodata=ORIGINAL_SCIENCE_NODATA)
     write_geotiff(science_path, science, dtype=ORIGINAL_SCIENCE_DTYPE, nodata=ORIGINAL_SCIENCE_NODATA)
     return dem_path, science_path
 

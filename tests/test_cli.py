@@ -190,3 +190,20 @@ def test_geotiff_terrain_runs_and_rasters_that_do_not_overlap_are_an_error(tmp_p
         ),
         "overlap",
     )
+
+
+def test_terrain_export_writes_geotiffs_that_read_back_as_the_same_terrain(tmp_path):
+    from terrains.lunar import lunar_3km
+
+    result = rover_sim("terrain", "export", "lunar-3km", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    command = result.stdout.strip().splitlines()[-1].split("read them back: ", 1)[1]
+    arguments = command.split()[1:-2] + ["--samples", "10", "--out", str(tmp_path / "run"), "--quiet"]
+    run = rover_sim(*arguments)
+    assert run.returncode == 0, run.stderr
+    document = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    terrain = lunar_3km()
+    assert document["grid_cells"] == terrain.num_cells
+    assert document["true_min_xy"] == terrain.true_min_xy_m.tolist()
+    again = rover_sim("terrain", "export", "lunar-3km", "--out", str(tmp_path))
+    assert_user_error(again, "exists", "--overwrite")

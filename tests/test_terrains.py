@@ -65,7 +65,9 @@ def test_contract_deterministic(terrain):
 def test_parabola_minimum_and_slope():
     parabola = make_terrain("parabola")
     np.testing.assert_allclose(parabola.true_min_xy_m / parabola.metres_per_unit, [0.0, 0.0])
-    assert parabola.truth.min() == pytest.approx(0.0, abs=1e-12) and parabola.truth.max() == pytest.approx(2.0)
+    assert parabola.truth.min() == pytest.approx(0.0, abs=1e-12) and parabola.truth.max() == pytest.approx(
+        2.0
+    )
     assert parabola.max_slope_deg() <= 15.0
     assert parabola.grid_spacing_m / parabola.metres_per_unit == pytest.approx(0.1)
 
