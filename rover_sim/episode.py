@@ -111,6 +111,7 @@ class EpisodeResult:
     fit_seconds: list[float | None]
     predict_seconds: list[float | None]
     grid_distance_m: list[float]
+    grid_distance_3d_m: list[float]
     convergence: Convergence
     convergence_sample_index: int | None
     min_location_error_m: float | None
@@ -276,6 +277,7 @@ def run_episode(
 
     fitted = [e for e in rms if e is not None]
     convergence = settling_convergence(fitted)
+    visited = np.array([s.xy_m for s in records]).reshape(-1, 2)
     first_fit = len(rms) - len(fitted)
     result = EpisodeResult(
         samples=records,
@@ -283,7 +285,10 @@ def run_episode(
         mean_variance=mean_variance,
         fit_seconds=fit_seconds,
         predict_seconds=predict_seconds,
-        grid_distance_m=cumulative_path_length(np.array([s.xy_m for s in records])).tolist(),
+        grid_distance_m=cumulative_path_length(visited).tolist(),
+        grid_distance_3d_m=cumulative_path_length(
+            np.column_stack([visited, terrain.height_at(visited)])
+        ).tolist(),
         convergence=convergence,
         convergence_sample_index=None if convergence.index is None else first_fit + convergence.index,
         min_location_error_m=None

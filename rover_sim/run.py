@@ -137,11 +137,13 @@ def metrics_document(
         "fit_seconds": result.fit_seconds,
         "predict_seconds": result.predict_seconds,
         "grid_distance_m": result.grid_distance_m,
+        "grid_distance_3d_m": result.grid_distance_3d_m,
         "convergence": {
             "converged": convergence.converged,
             "index": index,
             "rms": convergence.rms,
             "grid_distance_m": None if index is None else result.grid_distance_m[index],
+            "grid_distance_3d_m": None if index is None else result.grid_distance_3d_m[index],
         },
         "min_location_error_m": result.min_location_error_m,
         "rejected_waypoints": sum(s.rejected_waypoint is not None for s in result.samples),

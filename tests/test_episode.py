@@ -98,7 +98,17 @@ def test_metrics_json_holds_every_documented_key(tmp_path):
     }  # fmt: skip
     assert required <= set(document)
     assert set(document["samples"][0]) >= {"index", "planned_xy", "xy", "value", "truth"}
-    assert set(document["convergence"]) == {"converged", "index", "rms", "grid_distance_m"}
+    assert set(document["convergence"]) == {
+        "converged",
+        "index",
+        "rms",
+        "grid_distance_m",
+        "grid_distance_3d_m",
+    }
+    assert all(
+        d3 >= d2 - 1e-9
+        for d2, d3 in zip(document["grid_distance_m"], document["grid_distance_3d_m"], strict=True)
+    )
     with np.load(tmp_path / "run" / "prediction.npz") as prediction:
         assert prediction["mean"].shape == (441,)
 
@@ -113,3 +123,30 @@ def test_an_existing_run_is_not_overwritten_without_asking(tmp_path):
         execute(config, tmp_path / "run")
     assert (tmp_path / "run" / "metrics.json").read_bytes() == before
     execute(config, tmp_path / "run", overwrite=True)
+
+
+def test_a_bnn_run_is_deterministic_for_a_seed(tmp_path):
+    config = RunConfig(
+        terrain="parabola",
+        model="bnn",
+        strategy="active",
+        samples=13,
+        model_options={"iterations": 100, "mc_samples": 50},
+    )
+    first, again = execute(config, None), execute(config, None)
+    assert _without_timings(first) == _without_timings(again)
+    other = execute(RunConfig(**{**config.__dict__, "seed": 4}), None)
+    assert other["rms"] != first["rms"]
+
+
+def test_a_user_model_loads_from_a_file(tmp_path):
+    import inspect
+
+    from tests import conftest
+
+    (tmp_path / "nearest.py").write_text(
+        "import numpy as np\n\n\n" + inspect.getsource(conftest.NearestNeighbourModel)
+    )
+    document = execute(RunConfig(model=f"{tmp_path / 'nearest.py'}:NearestNeighbourModel", samples=12), None)
+    assert document["model"].endswith("nearest.py:NearestNeighbourModel")
+    assert document["rms"][-1] is not None
