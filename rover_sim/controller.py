@@ -1,0 +1,81 @@
+"""A waypoint follower: heading and speed feedback for a skid-steer rover.
+
+`drive_command` is a pure function of the rover's planar pose and the target: it returns
+the forward speed and turn rate to command, and whether the rover has arrived. Turning in
+place first when the target is well off the nose keeps the path close to the straight
+line between waypoints, which is what the planner assumed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["ControllerParams", "DriveCommand", "drive_command", "wheel_speeds"]
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains and limits of the waypoint follower.
+
+    Attributes:
+        speed_limit_m_s: top forward speed (Sojourner: 0.01 m/s; VIPER: about 0.2 m/s).
+        arrival_tolerance_m: the waypoint counts as reached within this distance.
+        slow_radius_m: the speed ramps down linearly inside this distance of the target.
+        heading_gain_per_s: turn rate per radian of heading error.
+        max_turn_rate_rad_s: turn-rate limit.
+        turn_in_place_rad: above this heading error the rover stops and turns on the spot.
+    """
+
+    speed_limit_m_s: float = 0.2
+    arrival_tolerance_m: float = 0.15
+    slow_radius_m: float = 0.6
+    heading_gain_per_s: float = 2.0
+    max_turn_rate_rad_s: float = 0.8
+    turn_in_place_rad: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("speed_limit_m_s", "arrival_tolerance_m", "slow_radius_m", "heading_gain_per_s",
+                     "max_turn_rate_rad_s", "turn_in_place_rad"):  # fmt: skip
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class DriveCommand:
+    """Forward speed (m/s), turn rate (rad/s, counter-clockwise) and arrival."""
+
+    forward_m_s: float
+    turn_rad_s: float
+    arrived: bool
+    distance_m: float
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def drive_command(
+    x_m: float, y_m: float, yaw_rad: float, target_x_m: float, target_y_m: float, params: ControllerParams
+) -> DriveCommand:
+    """Command for a rover at (x, y) heading ``yaw`` toward a target; zero once arrived."""
+    dx, dy = target_x_m - x_m, target_y_m - y_m
+    distance = math.hypot(dx, dy)
+    if distance <= params.arrival_tolerance_m:
+        return DriveCommand(0.0, 0.0, True, distance)
+    error = _wrap(math.atan2(dy, dx) - yaw_rad)
+    turn = max(-params.max_turn_rate_rad_s, min(params.max_turn_rate_rad_s, params.heading_gain_per_s * error))
+    if abs(error) > params.turn_in_place_rad:
+        return DriveCommand(0.0, turn, False, distance)
+    # Slow down near the target and while the heading is still off.
+    speed = params.speed_limit_m_s * min(1.0, distance / params.slow_radius_m) * math.cos(error)
+    speed = max(speed, 0.2 * params.speed_limit_m_s)
+    return DriveCommand(speed, turn, False, distance)
+
+
+def wheel_speeds(command: DriveCommand, *, track_m: float, wheel_radius_m: float) -> tuple[float, float]:
+    """(left, right) wheel angular speeds in rad/s for a skid-steer rover."""
+    left = (command.forward_m_s - command.turn_rad_s * track_m / 2) / wheel_radius_m
+    right = (command.forward_m_s + command.turn_rad_s * track_m / 2) / wheel_radius_m
+    return left, right

@@ -1,0 +1,257 @@
+"""The physics mover: the rover drives to each waypoint in MuJoCo and reports where it stopped.
+
+Each leg runs the waypoint controller at ``control_period_s`` (the physics steps in between
+run inside MuJoCo in C), then stops the rover and waits for it to come to rest before the
+measurement. A leg ends in one of: ``reached``, or a fault, which is an outcome and not a
+crash: ``stuck`` (no progress toward the target for ``stuck_window_s``), ``timeout`` (the
+leg's simulated or wall-clock budget ran out), ``tip_over`` (tilt past ``tip_over_deg``) or
+``unstable`` (non-finite state or a MuJoCo warning). After a fault the rover is recovered,
+set upright at its last good pose, and the run goes on.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from rover_sim.controller import ControllerParams, drive_command, wheel_speeds
+from rover_sim.episode import Move
+from rover_sim.rover import SOJOURNER, WHEEL_NAMES, RoverSpec
+from rover_sim.scene import DEFAULT_TIMESTEP_S, Scene, build_scene
+from terrains.base import Terrain
+
+__all__ = ["PhysicsOptions", "PhysicsMover", "FAULTS", "physical_metrics"]
+
+FAULTS = ("stuck", "timeout", "tip_over", "unstable")
+#: Tilt below which a pose counts as good enough to recover to.
+GOOD_POSE_TILT_DEG = 30.0
+#: MuJoCo warnings that mean the simulation can no longer be trusted.
+_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+
+
+@dataclass(frozen=True)
+class PhysicsOptions:
+    """How legs are driven and when they fail.
+
+    Attributes:
+        controller: the waypoint follower's gains and limits.
+        control_period_s: time between controller updates (and telemetry samples).
+        settle_speed_m_s: the rover is at rest below this chassis speed.
+        settle_max_s: longest wait for the rover to come to rest after a leg.
+        stuck_window_s: a leg is stuck after this long without ``stuck_progress_m`` of
+            progress toward its target.
+        stuck_progress_m: progress that resets the stuck clock.
+        leg_time_base_s, leg_time_per_m_s: simulated budget of a leg: base + per metre of
+            straight-line distance (default: a quarter of the speed limit, plus a minute).
+        leg_wall_s: wall-clock budget of a leg, whatever the simulated time.
+        tip_over_deg: tilt (angle between chassis up and world up) that ends a leg.
+        timestep_s: physics step.
+        gravity_m_s2: gravity; default the terrain's.
+    """
+
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    control_period_s: float = 0.05
+    settle_speed_m_s: float = 0.01
+    settle_max_s: float = 3.0
+    stuck_window_s: float = 20.0
+    stuck_progress_m: float = 0.05
+    leg_time_base_s: float = 60.0
+    leg_time_per_m_s: float = 20.0
+    leg_wall_s: float = 120.0
+    tip_over_deg: float = 60.0
+    timestep_s: float = DEFAULT_TIMESTEP_S
+    gravity_m_s2: float | None = None
+
+
+def _yaw_and_tilt(quaternion: np.ndarray) -> tuple[float, float]:
+    w, x, y, z = quaternion
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    cos_tilt = max(-1.0, min(1.0, 1 - 2 * (x * x + y * y)))
+    return yaw, math.degrees(math.acos(cos_tilt))
+
+
+class PhysicsMover:
+    """Drives the rover in MuJoCo. One scene per run, built in `reset`."""
+
+    mode = "physics"
+
+    def __init__(self, *, rover: RoverSpec = SOJOURNER, options: PhysicsOptions | None = None) -> None:
+        self.rover = rover
+        self.options = options or PhysicsOptions()
+        self.scene: Scene | None = None
+
+    # -- set-up ------------------------------------------------------------------------
+
+    def reset(self, terrain: Terrain, start_xy_m: np.ndarray) -> None:
+        options = self.options
+        self.scene = build_scene(
+            terrain, rover=self.rover, gravity_m_s2=options.gravity_m_s2, timestep_s=options.timestep_s
+        )
+        model, data = self.scene.model, self.scene.data
+        self._wheel_qpos = np.array([model.jnt_qposadr[self._joint(f"wheel_{n}")] for n in WHEEL_NAMES])
+        self._wheel_dof = np.array([model.jnt_dofadr[self._joint(f"wheel_{n}")] for n in WHEEL_NAMES])
+        self._suspension_qpos = np.array(
+            [model.jnt_qposadr[self._joint(n)] for n in ("rocker_left", "rocker_right", "bogie_left", "bogie_right")]
+        )
+        self._left = np.array(["left" in n for n in WHEEL_NAMES])
+        self._steps = max(1, int(round(options.control_period_s / model.opt.timestep)))
+        self._period_s = self._steps * model.opt.timestep
+        self.max_tilt_deg = 0.0
+        self._place(np.asarray(start_xy_m, dtype=np.float64), yaw=0.0)
+        self._settle(2.0)
+        self._good = (data.qpos[:2].copy(), self._pose()[2])
+
+    def _joint(self, name: str) -> int:
+        return mujoco.mj_name2id(self.scene.model, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    def _place(self, xy: np.ndarray, yaw: float) -> None:
+        """Put the rover upright at (x, y) with heading ``yaw``, just above the ground, at rest."""
+        model, data = self.scene.model, self.scene.data
+        ground = float(self.scene.terrain.height_at(xy))
+        if not math.isfinite(ground):
+            ground = float(self.scene.hfield_z0_m)
+        # Clear the highest ground under the rover's footprint, not just under its centre.
+        reach = 0.5 * math.hypot(self.rover.wheelbase_m, self.rover.track_m) + self.rover.wheel_radius_m
+        ring = xy + reach * np.stack([np.cos(np.linspace(0, 2 * np.pi, 12)), np.sin(np.linspace(0, 2 * np.pi, 12))], 1)
+        ground = max(ground, float(np.nanmax(np.append(self.scene.terrain.height_at(ring), ground))))
+        data.qpos[:] = model.qpos0
+        data.qpos[0:3] = [xy[0], xy[1], ground + self.rover.ride_height_m + 0.03]
+        data.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        data.qvel[:] = 0.0
+        data.ctrl[:] = 0.0
+        data.warning.number[:] = 0
+        mujoco.mj_forward(model, data)
+
+    def _pose(self) -> tuple[float, float, float, float]:
+        data = self.scene.data
+        yaw, tilt = _yaw_and_tilt(data.qpos[3:7])
+        return float(data.qpos[0]), float(data.qpos[1]), yaw, tilt
+
+    def _settle(self, seconds: float) -> None:
+        data = self.scene.data
+        data.ctrl[:] = 0.0
+        for _ in range(int(seconds / self._period_s)):
+            mujoco.mj_step(self.scene.model, data, nstep=self._steps)
+            if np.linalg.norm(data.qvel[:3]) < self.options.settle_speed_m_s:
+                break
+
+    # -- one leg -----------------------------------------------------------------------
+
+    def move(self, target_xy_m: np.ndarray) -> Move:
+        """Drive to ``target_xy_m`` (2,), stop, and report the measured stop."""
+        options = self.options
+        model, data = self.scene.model, self.scene.data
+        target = np.asarray(target_xy_m, dtype=np.float64)
+        start_wall = time.perf_counter()
+        start_time = data.time
+        x, y, yaw, tilt = self._pose()
+        straight = math.hypot(target[0] - x, target[1] - y)
+        budget_s = options.leg_time_base_s + options.leg_time_per_m_s * straight
+        position = data.qpos[0:3].copy()
+        wheels = data.qpos[self._wheel_qpos].copy()
+        path_m = wheel_m = energy_j = 0.0
+        power = self._wheel_power()
+        best, best_time = straight, data.time
+        fault: str | None = None
+        reached = False
+        warnings = self._warning_count()
+        leg_max_tilt = tilt
+
+        while True:
+            command = drive_command(x, y, yaw, target[0], target[1], options.controller)
+            if command.arrived:
+                reached = True
+                break
+            left, right = wheel_speeds(command, track_m=self.rover.track_m, wheel_radius_m=self.rover.wheel_radius_m)
+            data.ctrl[:] = np.where(self._left, left, right)
+            mujoco.mj_step(model, data, nstep=self._steps)
+            if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))) or self._warning_count() > warnings:
+                fault = "unstable"
+                break
+            # Telemetry at the control rate: chassis path, wheel odometry, motor energy.
+            new_position = data.qpos[0:3].copy()
+            path_m += float(np.linalg.norm(new_position - position))
+            position = new_position
+            new_wheels = data.qpos[self._wheel_qpos].copy()
+            turned = new_wheels - wheels
+            wheels = new_wheels
+            wheel_m += abs(0.5 * (turned[self._left].mean() + turned[~self._left].mean())) * self.rover.wheel_radius_m
+            new_power = self._wheel_power()
+            energy_j += 0.5 * (power + new_power) * self._period_s
+            power = new_power
+            x, y, yaw, tilt = self._pose()
+            leg_max_tilt = max(leg_max_tilt, tilt)
+            if tilt > options.tip_over_deg:
+                fault = "tip_over"
+                break
+            if tilt < GOOD_POSE_TILT_DEG:
+                self._good = (data.qpos[:2].copy(), yaw)
+            if command.distance_m < best - options.stuck_progress_m:
+                best, best_time = command.distance_m, data.time
+            if data.time - best_time > options.stuck_window_s:
+                fault = "stuck"
+                break
+            if data.time - start_time > budget_s or time.perf_counter() - start_wall > options.leg_wall_s:
+                fault = "timeout"
+                break
+
+        if fault in ("tip_over", "unstable"):
+            xy, good_yaw = self._good
+            self._place(xy, good_yaw)
+        self._settle(options.settle_max_s)
+        drive_time = data.time - start_time
+        x, y, yaw, tilt = self._pose()
+        self.max_tilt_deg = max(self.max_tilt_deg, leg_max_tilt)
+        stop = np.array([x, y])
+        info: dict[str, Any] = {
+            "reached": reached and fault is None,
+            "fault": fault,
+            "distance_m": path_m,
+            "wheel_distance_m": wheel_m,
+            "drive_time_s": drive_time,
+            "energy_j": energy_j,
+            "max_tilt_deg": leg_max_tilt,
+            "miss_m": float(np.linalg.norm(stop - target)),
+            "wall_s": time.perf_counter() - start_wall,
+        }
+        return Move(stop, reached=reached and fault is None, info=info)
+
+    def _wheel_power(self) -> float:
+        """Mechanical power the wheel motors deliver now, W (braking counts as zero, no regeneration)."""
+        data = self.scene.data
+        power = data.actuator_force * data.qvel[self._wheel_dof]
+        return float(np.sum(np.maximum(power, 0.0)))
+
+    def _warning_count(self) -> int:
+        return int(sum(self.scene.data.warning[w].number for w in _BAD_WARNINGS))
+
+
+def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) -> dict[str, Any]:
+    """The physical metrics of a run from its legs' records (one per sample, in order)."""
+    cumulative = {
+        key: np.cumsum([leg[source] for leg in legs]).tolist()
+        for key, source in (
+            ("physical_distance_m", "distance_m"),
+            ("wheel_distance_m", "wheel_distance_m"),
+            ("drive_time_s", "drive_time_s"),
+            ("energy_j", "energy_j"),
+        )
+    }
+    total_path = cumulative["physical_distance_m"][-1] if legs else 0.0
+    total_wheel = cumulative["wheel_distance_m"][-1] if legs else 0.0
+    failed = {reason: sum(leg["fault"] == reason for leg in legs) for reason in FAULTS}
+    return {
+        **cumulative,
+        "slip": None if total_wheel <= 0 else 1.0 - total_path / total_wheel,
+        "failed_legs": failed,
+        "waypoints_reached": sum(leg["fault"] is None and leg["reached"] for leg in legs) / max(len(legs), 1),
+        "max_tilt_deg": max((leg["max_tilt_deg"] for leg in legs), default=0.0),
+        "physical_distance_m_at_convergence": None
+        if convergence_index is None
+        else cumulative["physical_distance_m"][convergence_index],
+    }

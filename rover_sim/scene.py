@@ -1,0 +1,177 @@
+"""A MuJoCo scene built with dm_control's mjcf from a `Terrain`: heightfield, rover, cameras.
+
+MuJoCo heightfields span ``[-size_x, size_x] x [-size_y, size_y]`` around their geom, hold
+heights normalised to [0, 1] and scaled by ``size_z``, and store row 0 at -y: the same row
+order as `terrains.base.Raster`, so the elevation grid goes in without flipping (a ray-cast
+test pins this). The normalised data are written into the compiled model directly, which
+is much faster than passing a million numbers through XML.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+# Headless by default: dm_control picks a GL backend at import time for rendering.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+from dm_control import mjcf  # noqa: E402
+
+from rover_sim.rover import SOJOURNER, RoverSpec, add_rover  # noqa: E402
+from terrains.base import Terrain  # noqa: E402
+
+__all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S", "science_colours"]
+
+DEFAULT_TIMESTEP_S = 0.01
+#: Solid depth below the lowest terrain point, so nothing falls through thin regions.
+HFIELD_BASE_M = 1.0
+#: Height range given to a flat heightfield (MuJoCo needs a positive size_z).
+FLAT_RELIEF_M = 1e-3
+OVERHEAD_FOVY_DEG = 45.0
+
+# A perceptually ordered colour map (dark blue - teal - green - yellow), anchors only.
+_COLOUR_ANCHORS = np.array(
+    [[0.27, 0.00, 0.33], [0.23, 0.32, 0.55], [0.13, 0.57, 0.55], [0.37, 0.79, 0.38], [0.99, 0.91, 0.14]]
+)
+
+
+def science_colours(values: np.ndarray) -> np.ndarray:
+    """RGB in [0, 1] for each value, (..., 3); NaN (no data) is mid grey."""
+    finite = np.isfinite(values)
+    low, high = (np.nanmin(values), np.nanmax(values)) if finite.any() else (0.0, 1.0)
+    t = np.clip((np.nan_to_num(values, nan=low) - low) / max(high - low, 1e-12), 0, 1)
+    position = t * (len(_COLOUR_ANCHORS) - 1)
+    i = np.minimum(position.astype(int), len(_COLOUR_ANCHORS) - 2)
+    f = (position - i)[..., None]
+    rgb = _COLOUR_ANCHORS[i] * (1 - f) + _COLOUR_ANCHORS[i + 1] * f
+    rgb[~finite] = 0.5
+    return rgb
+
+
+def _png(rgb: np.ndarray) -> bytes:
+    """Encode (rows, cols, 3) uint8 as a PNG (row 0 at the top of the image)."""
+    rows, cols, _ = rgb.shape
+    raw = b"".join(b"\x00" + rgb[r].tobytes() for r in range(rows))
+
+    def chunk(kind: bytes, payload: bytes) -> bytes:
+        return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+
+    header = struct.pack(">IIBBBBB", cols, rows, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+
+
+@dataclass
+class Scene:
+    """A compiled scene. ``physics`` is dm_control's; ``model`` and ``data`` are raw MuJoCo."""
+
+    terrain: Terrain
+    rover: RoverSpec
+    physics: mjcf.Physics
+    hfield_geom: int
+    hfield_z0_m: float
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self.physics.model.ptr
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self.physics.data.ptr
+
+    def ray_height(self, xy: np.ndarray) -> np.ndarray:
+        """Height of the heightfield under (n, 2) points by ray casting straight down, metres."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        top = self.hfield_z0_m + float(self.model.hfield_size[0, 2]) + 10.0
+        heights = np.full(len(xy), np.nan)
+        geom_id = np.zeros(1, dtype=np.int32)
+        group = np.zeros(6, dtype=np.uint8)
+        group[2] = 1  # the terrain lives alone in geom group 2
+        for k, (x, y) in enumerate(xy):
+            distance = mujoco.mj_ray(
+                self.model, self.data, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), group, 1, -1, geom_id
+            )
+            if distance >= 0 and geom_id[0] == self.hfield_geom:
+                heights[k] = top - distance
+        return heights
+
+
+def build_scene(
+    terrain: Terrain,
+    *,
+    rover: RoverSpec = SOJOURNER,
+    gravity_m_s2: float | None = None,
+    timestep_s: float = DEFAULT_TIMESTEP_S,
+) -> Scene:
+    """The terrain as a heightfield with the rover on it (rover at the origin, unplaced).
+
+    Args:
+        terrain: the world; its elevation raster becomes the heightfield.
+        rover: the rover's specification.
+        gravity_m_s2: gravity magnitude; default the terrain's (1.62 on the lunar swaths).
+        timestep_s: physics step.
+    """
+    elevation = terrain.elevation
+    rows, cols = elevation.shape
+    z = elevation.values
+    z_min = float(np.nanmin(z))
+    relief = max(float(np.nanmax(z)) - z_min, FLAT_RELIEF_M)
+    normalised = np.nan_to_num((z - z_min) / relief, nan=0.0)  # DEM holes become low ground
+    x_min, x_max, y_min, y_max = elevation.extent_m
+    half_x, half_y = (x_max - x_min) / 2, (y_max - y_min) / 2
+    centre = [(x_min + x_max) / 2, (y_min + y_max) / 2]
+    gravity = terrain.gravity_m_s2 if gravity_m_s2 is None else float(gravity_m_s2)
+
+    root = mjcf.RootElement(model="rover_sim")
+    root.option.timestep = timestep_s
+    root.option.integrator = "implicitfast"
+    root.option.gravity = [0, 0, -gravity]
+    root.visual.headlight.ambient = [0.25, 0.25, 0.25]
+    root.visual.headlight.diffuse = [0.4, 0.4, 0.4]
+    root.visual.map.znear = 0.01
+    root.visual.map.zfar = 50.0
+    root.visual.quality.shadowsize = 4096
+    getattr(root.visual, "global").offwidth = 1280
+    getattr(root.visual, "global").offheight = 720
+
+    # Terrain coloured by the science field, sampled on the elevation grid (north up in the image).
+    science = terrain.science_at(np.stack(np.meshgrid(elevation.x_m, elevation.y_m), axis=-1))
+    step = max(1, max(rows, cols) // 1024)
+    texture = (science_colours(science[::step, ::step])[::-1] * 255).astype(np.uint8)
+    root.asset.add("texture", name="science", type="2d", file=mjcf.Asset(_png(texture), ".png"))
+    root.asset.add("material", name="terrain", texture="science", texrepeat=[1, 1], texuniform=False)
+    root.asset.add("hfield", name="terrain", nrow=rows, ncol=cols, size=[half_x, half_y, relief, HFIELD_BASE_M])
+    root.worldbody.add(
+        "geom",
+        name="terrain",
+        type="hfield",
+        hfield="terrain",
+        pos=[centre[0], centre[1], z_min],
+        material="terrain",
+        group=2,
+        friction=[1.0, 0.005, 0.0001],
+    )
+    root.worldbody.add("light", name="sun", directional=True, pos=[0, 0, 10], dir=[-0.5, 0.3, -0.6], castshadow=True)
+    height = 1.15 * max(half_x, half_y) / math.tan(math.radians(OVERHEAD_FOVY_DEG / 2)) + z_min + relief
+    root.worldbody.add("camera", name="overhead", pos=[centre[0], centre[1], height], fovy=OVERHEAD_FOVY_DEG)
+    root.visual.map.zfar = float(height * 4)
+    add_rover(root, rover)
+
+    physics = mjcf.Physics.from_mjcf_model(root)
+    model = physics.model.ptr
+    hfield = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, "terrain")
+    start = model.hfield_adr[hfield]
+    model.hfield_data[start : start + rows * cols] = normalised.astype(np.float32).ravel()
+    mujoco.mj_forward(model, physics.data.ptr)
+    return Scene(
+        terrain=terrain,
+        rover=rover,
+        physics=physics,
+        hfield_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "terrain"),
+        hfield_z0_m=z_min,
+    )
