@@ -130,6 +130,10 @@ def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         strategy_options=_options(args.strategy_option),
         dem=args.dem,
         science=args.science,
+        speed_limit_m_s=args.speed_limit,
+        gravity_m_s2=args.gravity,
+        world_scale=args.world_scale,
+        render=not args.no_render,
     )
 
 
@@ -164,9 +168,19 @@ def _summary(document: dict, out: Path) -> str:
     else:
         lines.append("  not converged (the error had not settled in a 2% band)")
     lines.append(
-        f"  grid distance travelled:       {document['grid_distance_m'][-1]:.1f} m "
+        f"  grid distance (planned cells): {document['grid_distance_m'][-1]:.1f} m "
         f"({document['grid_distance_m'][-1] / unit:.2f} paper units)"
     )
+    if document["mode"] == "physics":
+        failed = {k: v for k, v in document["failed_legs"].items() if v}
+        lines += [
+            f"  physical distance (driven):    {document['physical_distance_m'][-1]:.1f} m, "
+            f"wheel odometry {document['wheel_distance_m'][-1]:.1f} m, slip {100 * (document['slip'] or 0):.1f} %",
+            f"  drive time {document['drive_time_s'][-1] / 60:.1f} min simulated, energy {document['energy_j'][-1]:.0f} J, "
+            f"max tilt {document['max_tilt_deg']:.1f}°",
+            f"  waypoints reached:             {100 * document['waypoints_reached']:.0f} %"
+            + (f" (failed legs: {failed})" if failed else ""),
+        ]
     if document["min_location_error_m"] is not None:
         lines.append(f"  predicted minimum is off by:   {document['min_location_error_m']:.1f} m")
     seconds = [s for s in document["fit_seconds"] if s is not None]
@@ -192,8 +206,9 @@ def _demo(args: argparse.Namespace) -> int:
         terrain="parabola", model="gp", strategy="active", horizon="local", samples=DEMO_SAMPLES
     )
     print(
-        "rover-sim demo: a Gaussian-process active learner explores the parabola, stepping one cell at a time\n"
-        "toward the most uncertain place within its local horizon (grid mode: the rover moves cell to cell).\n",
+        "rover-sim demo: a six-wheeled rover explores a 40 m parabola-shaped field in MuJoCo. A Gaussian process\n"
+        "models what it has measured; the rover drives one grid cell (2 m) at a time toward the place the model\n"
+        "is least sure of within its local horizon, stops, measures, and refits.\n",
         flush=True,
     )
     document = execute(

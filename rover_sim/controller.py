@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["ControllerParams", "DriveCommand", "drive_command", "wheel_speeds"]
+__all__ = ["ControllerParams", "DriveCommand", "drive_command", "wheel_commands"]
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,9 @@ def drive_command(
     if distance <= params.arrival_tolerance_m:
         return DriveCommand(0.0, 0.0, True, distance)
     error = _wrap(math.atan2(dy, dx) - yaw_rad)
-    turn = max(-params.max_turn_rate_rad_s, min(params.max_turn_rate_rad_s, params.heading_gain_per_s * error))
+    turn = max(
+        -params.max_turn_rate_rad_s, min(params.max_turn_rate_rad_s, params.heading_gain_per_s * error)
+    )
     if abs(error) > params.turn_in_place_rad:
         return DriveCommand(0.0, turn, False, distance)
     # Slow down near the target and while the heading is still off.
@@ -74,8 +76,37 @@ def drive_command(
     return DriveCommand(speed, turn, False, distance)
 
 
-def wheel_speeds(command: DriveCommand, *, track_m: float, wheel_radius_m: float) -> tuple[float, float]:
-    """(left, right) wheel angular speeds in rad/s for a skid-steer rover."""
-    left = (command.forward_m_s - command.turn_rad_s * track_m / 2) / wheel_radius_m
-    right = (command.forward_m_s + command.turn_rad_s * track_m / 2) / wheel_radius_m
-    return left, right
+def wheel_commands(
+    command: DriveCommand,
+    wheel_positions_m: dict[str, tuple[float, float]],
+    steerable: tuple[str, ...],
+    *,
+    wheel_radius_m: float,
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Steering angles (rad) and wheel speeds (rad/s) that realise a (forward, turn) command.
+
+    Each wheel is pointed along the velocity its contact point has in a rigid body moving
+    at ``forward`` and turning at ``turn`` about the chassis centre, and spun to match it.
+    A steerable wheel turns at most 90 degrees and spins backwards instead; a wheel that
+    cannot steer (the middle pair) simply spins at its share of the motion, so the rover
+    turns on the spot without skidding.
+    """
+    angles: dict[str, float] = {}
+    speeds: dict[str, float] = {}
+    for name, (x, y) in wheel_positions_m.items():
+        vx = command.forward_m_s - command.turn_rad_s * y
+        vy = command.turn_rad_s * x
+        if name in steerable:
+            if abs(vx) < 1e-9 and abs(vy) < 1e-9:
+                angles[name], speeds[name] = 0.0, 0.0
+                continue
+            angle = math.atan2(vy, vx)
+            speed = math.hypot(vx, vy)
+            if angle > math.pi / 2:
+                angle, speed = angle - math.pi, -speed
+            elif angle < -math.pi / 2:
+                angle, speed = angle + math.pi, -speed
+            angles[name], speeds[name] = angle, speed / wheel_radius_m
+        else:
+            speeds[name] = vx / wheel_radius_m
+    return angles, speeds

@@ -88,6 +88,7 @@ class Sample:
         truth: noiseless value at ``xy_m``.
         reached: whether the rover reached the waypoint.
         rejected_waypoint: the strategy's raw proposal if it was unusable, else None.
+        leg: what the mover recorded on the way (physics: distance, time, energy, fault).
     """
 
     index: int
@@ -98,6 +99,7 @@ class Sample:
     truth: float
     reached: bool = True
     rejected_waypoint: str | None = None
+    leg: dict[str, Any] | None = None
 
 
 @dataclass
@@ -221,6 +223,7 @@ def run_episode(
             step=index,
             position_xy_m=position.copy(),
             sampled_xy_m=sampled_xy,
+            planned_xy_m=np.array([s.planned_xy_m for s in records]).reshape(-1, 2),
             sampled_values=np.array([s.value for s in records]),
             sampled_cells=np.array([s.cell for s in records], dtype=np.int64),
             mean=None if mean is None else mean.copy(),
@@ -250,6 +253,7 @@ def run_episode(
             truth=truth,
             reached=move.reached,
             rejected_waypoint=rejection,
+            leg=dict(move.info) if move.info else None,
         )
         records.append(sample)
         if not move.reached:

@@ -19,19 +19,25 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from rover_sim.controller import ControllerParams, drive_command, wheel_speeds
+from rover_sim.controller import ControllerParams, drive_command, wheel_commands
 from rover_sim.episode import Move
-from rover_sim.rover import SOJOURNER, WHEEL_NAMES, RoverSpec
+from rover_sim.rover import SOJOURNER, STEER_NAMES, WHEEL_NAMES, RoverSpec
 from rover_sim.scene import DEFAULT_TIMESTEP_S, Scene, build_scene
 from terrains.base import Terrain
 
 __all__ = ["PhysicsOptions", "PhysicsMover", "FAULTS", "physical_metrics"]
 
 FAULTS = ("stuck", "timeout", "tip_over", "unstable")
+#: Steering error (rad) below which the drive wheels may turn.
+STEER_READY_RAD = 0.15
 #: Tilt below which a pose counts as good enough to recover to.
 GOOD_POSE_TILT_DEG = 30.0
 #: MuJoCo warnings that mean the simulation can no longer be trusted.
-_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+_BAD_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+)
 
 
 @dataclass(frozen=True)
@@ -94,11 +100,15 @@ class PhysicsMover:
         )
         model, data = self.scene.model, self.scene.data
         self._wheel_qpos = np.array([model.jnt_qposadr[self._joint(f"wheel_{n}")] for n in WHEEL_NAMES])
-        self._wheel_dof = np.array([model.jnt_dofadr[self._joint(f"wheel_{n}")] for n in WHEEL_NAMES])
         self._suspension_qpos = np.array(
-            [model.jnt_qposadr[self._joint(n)] for n in ("rocker_left", "rocker_right", "bogie_left", "bogie_right")]
+            [
+                model.jnt_qposadr[self._joint(n)]
+                for n in ("rocker_left", "rocker_right", "bogie_left", "bogie_right")
+            ]
         )
         self._left = np.array(["left" in n for n in WHEEL_NAMES])
+        self._steer_qpos = np.array([model.jnt_qposadr[self._joint(f"steer_{n}")] for n in STEER_NAMES])
+        self._wheel_xy = self.rover.wheel_positions_m()
         self._steps = max(1, int(round(options.control_period_s / model.opt.timestep)))
         self._period_s = self._steps * model.opt.timestep
         self.max_tilt_deg = 0.0
@@ -117,7 +127,9 @@ class PhysicsMover:
             ground = float(self.scene.hfield_z0_m)
         # Clear the highest ground under the rover's footprint, not just under its centre.
         reach = 0.5 * math.hypot(self.rover.wheelbase_m, self.rover.track_m) + self.rover.wheel_radius_m
-        ring = xy + reach * np.stack([np.cos(np.linspace(0, 2 * np.pi, 12)), np.sin(np.linspace(0, 2 * np.pi, 12))], 1)
+        ring = xy + reach * np.stack(
+            [np.cos(np.linspace(0, 2 * np.pi, 12)), np.sin(np.linspace(0, 2 * np.pi, 12))], 1
+        )
         ground = max(ground, float(np.nanmax(np.append(self.scene.terrain.height_at(ring), ground))))
         data.qpos[:] = model.qpos0
         data.qpos[0:3] = [xy[0], xy[1], ground + self.rover.ride_height_m + 0.03]
@@ -134,7 +146,7 @@ class PhysicsMover:
 
     def _settle(self, seconds: float) -> None:
         data = self.scene.data
-        data.ctrl[:] = 0.0
+        data.ctrl[: len(WHEEL_NAMES)] = 0.0  # stop the wheels, leave the steering where it is
         for _ in range(int(seconds / self._period_s)):
             mujoco.mj_step(self.scene.model, data, nstep=self._steps)
             if np.linalg.norm(data.qvel[:3]) < self.options.settle_speed_m_s:
@@ -167,10 +179,19 @@ class PhysicsMover:
             if command.arrived:
                 reached = True
                 break
-            left, right = wheel_speeds(command, track_m=self.rover.track_m, wheel_radius_m=self.rover.wheel_radius_m)
-            data.ctrl[:] = np.where(self._left, left, right)
+            angles, speeds = wheel_commands(
+                command, self._wheel_xy, STEER_NAMES, wheel_radius_m=self.rover.wheel_radius_m
+            )
+            steer_error = np.abs(data.qpos[self._steer_qpos] - [angles[n] for n in STEER_NAMES])
+            # Wheels wait while the corners swing round, so they never drive sideways.
+            drive = 0.0 if np.max(steer_error) > STEER_READY_RAD else 1.0
+            data.ctrl[: len(WHEEL_NAMES)] = [drive * speeds[n] for n in WHEEL_NAMES]
+            data.ctrl[len(WHEEL_NAMES) :] = [angles[n] for n in STEER_NAMES]
             mujoco.mj_step(model, data, nstep=self._steps)
-            if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))) or self._warning_count() > warnings:
+            if (
+                not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)))
+                or self._warning_count() > warnings
+            ):
                 fault = "unstable"
                 break
             # Telemetry at the control rate: chassis path, wheel odometry, motor energy.
@@ -180,7 +201,10 @@ class PhysicsMover:
             new_wheels = data.qpos[self._wheel_qpos].copy()
             turned = new_wheels - wheels
             wheels = new_wheels
-            wheel_m += abs(0.5 * (turned[self._left].mean() + turned[~self._left].mean())) * self.rover.wheel_radius_m
+            wheel_m += (
+                abs(0.5 * (turned[self._left].mean() + turned[~self._left].mean()))
+                * self.rover.wheel_radius_m
+            )
             new_power = self._wheel_power()
             energy_j += 0.5 * (power + new_power) * self._period_s
             power = new_power
@@ -222,9 +246,12 @@ class PhysicsMover:
         return Move(stop, reached=reached and fault is None, info=info)
 
     def _wheel_power(self) -> float:
-        """Mechanical power the wheel motors deliver now, W (braking counts as zero, no regeneration)."""
+        """Mechanical power all motors (drive and steering) deliver now, W.
+
+        Braking counts as zero: the rover is assumed not to regenerate.
+        """
         data = self.scene.data
-        power = data.actuator_force * data.qvel[self._wheel_dof]
+        power = data.actuator_force * data.actuator_velocity
         return float(np.sum(np.maximum(power, 0.0)))
 
     def _warning_count(self) -> int:

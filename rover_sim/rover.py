@@ -4,8 +4,8 @@ Sojourner (Mars Pathfinder, 1997), the published figures this model follows:
 10.6 kg, 65 cm long, 48 cm wide, 30 cm tall, six 13 cm wheels on a rocker-bogie
 suspension, each wheel driven. Its top speed was 1 cm/s; our default speed limit is
 higher (see `rover_sim.controller`) so that simulated campaigns stay short, and is an
-option. Steering is skid-steer (Sojourner steered its four corner wheels; skid-steer
-keeps the model and controller simple while the suspension does the terrain following).
+option. Like Sojourner, the four corner wheels steer, so the rover turns on the spot
+without skidding (a skid-steer rover this long for its width cannot turn on a slope).
 
 The two rockers are joined by a differential (an equality constraint: left angle =
 -right angle), so the chassis pitch is the mean of the two sides, as on the real rover.
@@ -18,6 +18,8 @@ from dataclasses import dataclass
 __all__ = ["RoverSpec", "SOJOURNER", "add_rover", "WHEEL_NAMES"]
 
 WHEEL_NAMES = ("front_left", "middle_left", "rear_left", "front_right", "middle_right", "rear_right")
+#: Wheels with a steering joint; their actuators follow the six drives, in this order.
+STEER_NAMES = ("front_left", "rear_left", "front_right", "rear_right")
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,16 @@ class RoverSpec:
     friction: float = 0.65
     motor_torque_limit_nm: float = 1.5
     motor_gain_nm_s: float = 2.0
+    steer_gain_nm_per_rad: float = 8.0
+    steer_damping_nm_s: float = 0.5
+    steer_torque_limit_nm: float = 3.0
+
+    def wheel_positions_m(self) -> dict[str, tuple[float, float]]:
+        """(x forward, y left) of each wheel's contact under its axle, chassis frame, metres."""
+        half_base, half_track = self.wheelbase_m / 2, self.track_m / 2
+        along = {"front": half_base, "middle": 0.0, "rear": -half_base}
+        return {name: (along[name.split("_")[0]], half_track if name.endswith("left") else -half_track)
+                for name in WHEEL_NAMES}  # fmt: skip
 
     @property
     def total_mass_kg(self) -> float:
@@ -67,7 +79,8 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
     """Add the rover to an ``mjcf.RootElement``; returns the chassis body element.
 
     Names: body ``chassis`` (free joint ``root``), hinge joints ``rocker_left/right``,
-    ``bogie_left/right`` and ``wheel_<name>``, velocity actuators ``drive_<name>``, sites
+    ``bogie_left/right``, ``wheel_<name>`` and ``steer_<name>`` (corner wheels), velocity
+    actuators ``drive_<name>`` then position actuators ``steer_<name>``, sites
     ``imu`` and ``chase_target``, and a ``chase`` camera that follows the chassis.
     """
     length, width, height = spec.chassis_size_m
@@ -104,7 +117,9 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
     chassis.add("geom", type="box", size=[0.025, 0.04, 0.02], pos=[length / 2 - 0.05, 0, height / 2 + 0.17],
                 rgba=[0.2, 0.2, 0.2, 1], contype=0, conaffinity=0, mass=0)  # fmt: skip
     chassis.add("site", name="imu", pos=[0, 0, 0], size=[0.01])
-    chassis.add("camera", name="chase", mode="trackcom", pos=[-1.6, -1.6, 1.3], xyaxes=[1, -1, 0, 0.45, 0.45, 1])
+    chassis.add(
+        "camera", name="chase", mode="trackcom", pos=[-1.6, -1.6, 1.3], xyaxes=[1, -1, 0, 0.45, 0.45, 1]
+    )
 
     # Chassis frame: the axles sit pivot_z below the chassis centre when the rover is level.
     # The rocker pivots beside the chassis, slightly forward; it carries the front wheel
@@ -118,15 +133,35 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
     strut = {"type": "capsule", "size": [0.012], "rgba": [0.7, 0.7, 0.72, 1], "contype": 0, "conaffinity": 0}
     for side, sign in (("left", 1.0), ("right", -1.0)):
         rocker = chassis.add("body", name=f"rocker_{side}", pos=[pivot_x, sign * half_track, 0])
-        rocker.add("joint", name=f"rocker_{side}", type="hinge", axis=[0, 1, 0], range=[-0.6, 0.6], damping=0.5)
+        rocker.add(
+            "joint", name=f"rocker_{side}", type="hinge", axis=[0, 1, 0], range=[-0.6, 0.6], damping=0.5
+        )
         rocker.add("geom", fromto=[0, 0, 0, *front], mass=spec.suspension_mass_kg / 2, **strut)
         rocker.add("geom", fromto=[0, 0, 0, *bogie_pivot], mass=spec.suspension_mass_kg / 2, **strut)
         bogie = rocker.add("body", name=f"bogie_{side}", pos=bogie_pivot)
         bogie.add("joint", name=f"bogie_{side}", type="hinge", axis=[0, 1, 0], range=[-0.8, 0.8], damping=0.3)
         bogie.add("geom", fromto=[0, 0, 0, *middle], mass=spec.suspension_mass_kg / 2, **strut)
         bogie.add("geom", fromto=[0, 0, 0, *rear], mass=spec.suspension_mass_kg / 2, **strut)
-        for position, parent, pos in (("front", rocker, front), ("middle", bogie, middle), ("rear", bogie, rear)):
+        for position, parent, pos in (
+            ("front", rocker, front),
+            ("middle", bogie, middle),
+            ("rear", bogie, rear),
+        ):
             name = f"{position}_{side}"
+            if name in STEER_NAMES:
+                # Corner wheels steer about the vertical, as Sojourner's did.
+                parent = parent.add("body", name=f"steer_{name}", pos=pos)
+                parent.add(
+                    "joint",
+                    name=f"steer_{name}",
+                    type="hinge",
+                    axis=[0, 0, 1],
+                    range=[-1.75, 1.75],
+                    damping=0.2,
+                )
+                parent.add("geom", type="box", size=[0.015, 0.015, 0.02], pos=[0, 0, 0.03], mass=0.05,
+                           rgba=[0.5, 0.5, 0.55, 1], contype=0, conaffinity=0)  # fmt: skip
+                pos = [0, 0, 0]
             wheel = parent.add("body", name=f"wheel_{name}", pos=pos)
             wheel.add("joint", name=f"wheel_{name}", type="hinge", axis=[0, 1, 0], damping=0.01)
             wheel.add(
@@ -152,6 +187,17 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
             root.sensor.add("jointpos", name=f"angle_{name}", joint=f"wheel_{name}")
             root.sensor.add("jointvel", name=f"speed_{name}", joint=f"wheel_{name}")
             root.sensor.add("actuatorfrc", name=f"torque_{name}", actuator=f"drive_{name}")
+    for name in STEER_NAMES:
+        root.actuator.add(
+            "position",
+            name=f"steer_{name}",
+            joint=f"steer_{name}",
+            kp=spec.steer_gain_nm_per_rad,
+            kv=spec.steer_damping_nm_s,
+            forcelimited="true",
+            forcerange=[-spec.steer_torque_limit_nm, spec.steer_torque_limit_nm],
+        )
+        root.sensor.add("jointpos", name=f"steer_angle_{name}", joint=f"steer_{name}")
     # The differential: the two rockers turn by equal and opposite angles.
     root.equality.add("joint", joint1="rocker_left", joint2="rocker_right", polycoef=[0, -1, 0, 0, 0])
     root.sensor.add("framepos", name="position", objtype="site", objname="imu")

@@ -22,7 +22,7 @@ from terrains.base import Terrain
 
 __all__ = ["RunConfig", "load_terrain", "execute", "metrics_document", "write_json_atomic", "MODES"]
 
-MODES = ("grid",)
+MODES = ("physics", "grid")
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class RunConfig:
     model: str = "gp"
     strategy: str = "active"
     seed: int = 0
-    mode: str = "grid"
+    mode: str = "physics"
     samples: int | None = None
     noise_variance: float = 0.0
     horizon: str | None = None
@@ -44,6 +44,10 @@ class RunConfig:
     strategy_options: dict[str, Any] = field(default_factory=dict)
     dem: str | None = None
     science: str | None = None
+    speed_limit_m_s: float | None = None
+    gravity_m_s2: float | None = None
+    world_scale: float | None = None
+    render: bool = True
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -63,6 +67,15 @@ class RunConfig:
             )
         if self.science and not self.dem:
             raise UserError("--science needs --dem")
+        for name, value in (("speed limit", self.speed_limit_m_s), ("gravity", self.gravity_m_s2)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise UserError(f"{name} must be a positive number, got {value!r}")
+        if self.world_scale is not None and not (
+            math.isfinite(self.world_scale) and 0 < self.world_scale <= 1
+        ):
+            raise UserError(f"world scale must be in (0, 1], got {self.world_scale!r}")
+        if self.mode != "physics" and (self.speed_limit_m_s or self.gravity_m_s2):
+            raise UserError("--speed-limit and --gravity apply to --mode physics only")
 
 
 def load_terrain(config: RunConfig) -> Terrain:
@@ -72,7 +85,10 @@ def load_terrain(config: RunConfig) -> Terrain:
 
         factory = functools.partial(terrain_from_geotiff, config.dem, config.science)
         return build(factory, config.terrain_options, "GeoTIFF terrain", config.dem)
-    return make_terrain(config.terrain, **config.terrain_options)
+    options = dict(config.terrain_options)
+    if config.world_scale is not None:
+        options["world_scale"] = config.world_scale
+    return make_terrain(config.terrain, **options)
 
 
 def _version() -> str:
@@ -98,6 +114,8 @@ def _sample_dict(sample: Sample) -> dict[str, Any]:
     }
     if sample.rejected_waypoint is not None:
         entry["rejected_waypoint"] = sample.rejected_waypoint
+    if sample.leg is not None:
+        entry["leg"] = sample.leg
     return entry
 
 
@@ -112,7 +130,7 @@ def metrics_document(
     """The ``metrics.json`` content (every key is documented in the README)."""
     convergence = result.convergence
     index = result.convergence_sample_index
-    return {
+    document = {
         "schema_version": 1,
         "rover_sim_version": _version(),
         "terrain": terrain.name,
@@ -149,6 +167,19 @@ def metrics_document(
         "rejected_waypoints": sum(s.rejected_waypoint is not None for s in result.samples),
         "wall_seconds": result.wall_seconds,
     }
+    if config.mode == "physics":
+        from rover_sim.physics import physical_metrics
+
+        physical = physical_metrics([s.leg for s in result.samples], index)
+        document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
+        document.update(physical)
+        document["gravity_m_s2"] = mover_gravity(config, terrain)
+    return document
+
+
+def mover_gravity(config: RunConfig, terrain: Terrain) -> float:
+    """Gravity the physics ran with, m/s^2."""
+    return terrain.gravity_m_s2 if config.gravity_m_s2 is None else float(config.gravity_m_s2)
 
 
 def write_json_atomic(path: Path, document: dict[str, Any]) -> None:
@@ -248,6 +279,15 @@ def execute(
         config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
     )
     model = make_model(config.model, seed=config.seed, **config.model_options)
+    mover = None
+    if config.mode == "physics":
+        from rover_sim.controller import ControllerParams
+        from rover_sim.physics import PhysicsMover, PhysicsOptions
+
+        controller = ControllerParams(
+            **({} if config.speed_limit_m_s is None else {"speed_limit_m_s": config.speed_limit_m_s})
+        )
+        mover = PhysicsMover(options=PhysicsOptions(controller=controller, gravity_m_s2=config.gravity_m_s2))
     result = run_episode(
         terrain,
         model,
@@ -256,6 +296,7 @@ def execute(
         samples=samples,
         noise_variance=float(config.noise_variance),
         seed_samples=config.seed_samples,
+        mover=mover,
         callbacks=callbacks or [],
     )
     document = metrics_document(

@@ -28,7 +28,7 @@ from terrains.base import Terrain  # noqa: E402
 
 __all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S", "science_colours"]
 
-DEFAULT_TIMESTEP_S = 0.01
+DEFAULT_TIMESTEP_S = 0.005
 #: Solid depth below the lowest terrain point, so nothing falls through thin regions.
 HFIELD_BASE_M = 1.0
 #: Height range given to a flat heightfield (MuJoCo needs a positive size_z).
@@ -60,10 +60,17 @@ def _png(rgb: np.ndarray) -> bytes:
     raw = b"".join(b"\x00" + rgb[r].tobytes() for r in range(rows))
 
     def chunk(kind: bytes, payload: bytes) -> bytes:
-        return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+        return (
+            struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+        )
 
     header = struct.pack(">IIBBBBB", cols, rows, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
+    )
 
 
 @dataclass
@@ -94,7 +101,14 @@ class Scene:
         group[2] = 1  # the terrain lives alone in geom group 2
         for k, (x, y) in enumerate(xy):
             distance = mujoco.mj_ray(
-                self.model, self.data, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), group, 1, -1, geom_id
+                self.model,
+                self.data,
+                np.array([x, y, top]),
+                np.array([0.0, 0.0, -1.0]),
+                group,
+                1,
+                -1,
+                geom_id,
             )
             if distance >= 0 and geom_id[0] == self.hfield_geom:
                 heights[k] = top - distance
@@ -128,6 +142,7 @@ def build_scene(
     gravity = terrain.gravity_m_s2 if gravity_m_s2 is None else float(gravity_m_s2)
 
     root = mjcf.RootElement(model="rover_sim")
+    root.compiler.angle = "radian"  # MJCF's default is degrees; every angle here is in radians
     root.option.timestep = timestep_s
     root.option.integrator = "implicitfast"
     root.option.gravity = [0, 0, -gravity]
@@ -145,7 +160,9 @@ def build_scene(
     texture = (science_colours(science[::step, ::step])[::-1] * 255).astype(np.uint8)
     root.asset.add("texture", name="science", type="2d", file=mjcf.Asset(_png(texture), ".png"))
     root.asset.add("material", name="terrain", texture="science", texrepeat=[1, 1], texuniform=False)
-    root.asset.add("hfield", name="terrain", nrow=rows, ncol=cols, size=[half_x, half_y, relief, HFIELD_BASE_M])
+    root.asset.add(
+        "hfield", name="terrain", nrow=rows, ncol=cols, size=[half_x, half_y, relief, HFIELD_BASE_M]
+    )
     root.worldbody.add(
         "geom",
         name="terrain",
@@ -156,7 +173,9 @@ def build_scene(
         group=2,
         friction=[1.0, 0.005, 0.0001],
     )
-    root.worldbody.add("light", name="sun", directional=True, pos=[0, 0, 10], dir=[-0.5, 0.3, -0.6], castshadow=True)
+    root.worldbody.add(
+        "light", name="sun", directional=True, pos=[0, 0, 10], dir=[-0.5, 0.3, -0.6], castshadow=True
+    )
     height = 1.15 * max(half_x, half_y) / math.tan(math.radians(OVERHEAD_FOVY_DEG / 2)) + z_min + relief
     root.worldbody.add("camera", name="overhead", pos=[centre[0], centre[1], height], fovy=OVERHEAD_FOVY_DEG)
     root.visual.map.zfar = float(height * 4)

@@ -51,6 +51,7 @@ def _trial(job: dict) -> dict:
         seed=job["seed"],
         samples=job["samples"],
         model_options=model_options,
+        mode="grid",
     )
     return execute(config, out, overwrite=True)
 

@@ -45,7 +45,10 @@ class ActiveLearner(Strategy):
 
     def propose(self, observation: Observation) -> tuple[float, float]:
         grid = observation.grid
-        free = ~observation.sampled_mask
+        # Cells the rover failed to reach are avoided, unless nothing else is left.
+        free = observation.open_mask
+        if not free.any():
+            free = ~observation.sampled_mask
         if not free.any():
             raise StrategyError("every planning cell has been sampled; ask for fewer samples")
         here = grid.nearest(observation.position_xy_m)

@@ -61,6 +61,7 @@ class Observation:
         step: how many samples have been taken so far.
         position_xy_m: (2,) where the rover is now, metres.
         sampled_xy_m: (n, 2) where each sample so far was measured, metres.
+        planned_xy_m: (n, 2) the waypoint proposed for each sample so far, metres.
         sampled_values: (n,) measured values (with noise).
         sampled_cells: (n,) int planning cell of each sample.
         mean: (m,) model mean on the grid, or None before the first fit (seeding).
@@ -73,6 +74,7 @@ class Observation:
     step: int
     position_xy_m: np.ndarray
     sampled_xy_m: np.ndarray
+    planned_xy_m: np.ndarray
     sampled_values: np.ndarray
     sampled_cells: np.ndarray
     mean: np.ndarray | None
@@ -85,6 +87,19 @@ class Observation:
         mask = np.zeros(self.grid.size, dtype=bool)
         mask[self.sampled_cells] = True
         return mask
+
+    @property
+    def blocked_mask(self) -> np.ndarray:
+        """(m,) bool: True for cells proposed earlier that the rover could not reach."""
+        mask = np.zeros(self.grid.size, dtype=bool)
+        for index in self.unreached:
+            mask[self.grid.nearest(self.planned_xy_m[index])] = True
+        return mask & ~self.sampled_mask
+
+    @property
+    def open_mask(self) -> np.ndarray:
+        """(m,) bool: cells neither sampled nor found unreachable."""
+        return ~self.sampled_mask & ~self.blocked_mask
 
 
 class Strategy(ABC):

@@ -83,11 +83,13 @@ class _PathStrategy(Strategy):
         self._next = 0
 
     def propose(self, observation: Observation) -> tuple[float, float]:
-        sampled = observation.sampled_mask
-        while self._next < len(self._order) and sampled[self._order[self._next]]:
+        # Each path cell is proposed once: one the rover could not reach is not retried.
+        open_cells = observation.open_mask
+        while self._next < len(self._order) and not open_cells[self._order[self._next]]:
             self._next += 1
         if self._next < len(self._order):
             cell = self._order[self._next]
+            self._next += 1
         else:
             cell = nearest_unsampled(observation)
         x, y = self.grid.xy_m[cell]
@@ -116,13 +118,17 @@ class Spiral(_PathStrategy):
 
 
 def nearest_unsampled(observation: Observation) -> int:
-    """The unsampled cell nearest to the rover (lowest index on ties).
+    """The open cell (unsampled, not found unreachable) nearest to the rover.
+
+    Falls back to unsampled cells if every open cell is gone; lowest index on ties.
 
     Raises:
         StrategyError: every cell has been sampled.
     """
     grid = observation.grid
-    free = np.flatnonzero(~observation.sampled_mask)
+    free = np.flatnonzero(observation.open_mask)
+    if free.size == 0:
+        free = np.flatnonzero(~observation.sampled_mask)
     if free.size == 0:
         raise StrategyError("every planning cell has been sampled; ask for fewer samples")
     distance = np.sum((grid.xy_m[free] - observation.position_xy_m) ** 2, axis=1)

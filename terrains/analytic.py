@@ -37,9 +37,12 @@ def _analytic(
     resolution_m: float,
     grid_size: int,
     science_blind_stride: int,
+    world_scale: float,
 ) -> Terrain:
-    metres_per_unit = positive_number("metres_per_unit", metres_per_unit)
-    vertical_scale_m = positive_number("vertical_scale_m", vertical_scale_m)
+    world_scale = positive_number("world_scale", world_scale)
+    # Shrinking the world scales both axes alike, so slopes are unchanged.
+    metres_per_unit = positive_number("metres_per_unit", metres_per_unit) * world_scale
+    vertical_scale_m = positive_number("vertical_scale_m", vertical_scale_m) * world_scale
     resolution_m = positive_number("resolution_m", resolution_m)
     if int(grid_size) != grid_size or grid_size < 3:
         raise TerrainError(f"grid_size must be an integer of at least 3, got {grid_size!r}")
@@ -76,6 +79,7 @@ def parabola(
     vertical_scale_m: float = 1.7,
     resolution_m: float = 0.1,
     grid_size: int = 21,
+    world_scale: float = 1.0,
 ) -> Terrain:
     """Parabola on [-1, 1]^2 paper units: by default a 40 m square, 2 m grid, 3.4 m relief.
 
@@ -91,6 +95,7 @@ def parabola(
         resolution_m=resolution_m,
         grid_size=grid_size,
         science_blind_stride=2,
+        world_scale=world_scale,
     )
 
 
@@ -100,6 +105,7 @@ def townsend(
     vertical_scale_m: float = 0.9,
     resolution_m: float = 0.1,
     grid_size: int = 21,
+    world_scale: float = 1.0,
 ) -> Terrain:
     """Townsend on [-1.75, 1.75]^2 paper units: by default a 70 m square, 3.5 m grid.
 
@@ -115,4 +121,5 @@ def townsend(
         resolution_m=resolution_m,
         grid_size=grid_size,
         science_blind_stride=4,
+        world_scale=world_scale,
     )

@@ -75,6 +75,7 @@ def test_active_learner_heads_for_the_largest_variance(small_parabola):
         step=20,
         position_xy_m=grid.xy_m[here],
         sampled_xy_m=grid.xy_m[[here]],
+        planned_xy_m=grid.xy_m[[here]],
         sampled_values=np.zeros(1),
         sampled_cells=np.array([here]),
         mean=np.zeros(grid.size),
