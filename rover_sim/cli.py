@@ -85,8 +85,20 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     )
     episode.add_argument("--seed", type=_non_negative_int, default=0)
     episode.add_argument(
-        "--mode", default="grid", help="how the rover moves: grid (teleport to the planned cell)"
+        "--mode",
+        default="physics",
+        help="physics (drive there in MuJoCo; default) or grid (arrive exactly at the planned cell, as the paper)",
     )
+    physics = parser.add_argument_group("physics")
+    physics.add_argument("--speed-limit", type=float, metavar="M/S", help="rover top speed (default 0.2 m/s)")
+    physics.add_argument("--gravity", type=float, metavar="M/S2", help="gravity (default: the terrain's)")
+    physics.add_argument(
+        "--world-scale",
+        type=float,
+        metavar="S",
+        help="shrink the world by 0 < S <= 1 (slopes kept); default 1",
+    )
+    physics.add_argument("--no-render", action="store_true", help="turn off everything visual")
     output = parser.add_argument_group("output")
     output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     output.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -55,14 +55,26 @@ def test_run_writes_metrics(tmp_path):
     document = json.loads((out / "metrics.json").read_text())
     assert document["strategy"] == "spiral" and document["noise_variance"] == 0.02
     assert len(document["samples"]) == 15
-    assert "grid distance" in result.stdout
+    assert "grid distance" in result.stdout and "physical distance" in result.stdout
+    assert document["mode"] == "physics" and len(document["physical_distance_m"]) == 15
+
+
+def test_grid_mode_still_replicates_the_paper(tmp_path):
+    out = tmp_path / "run"
+    result = rover_sim("run", "--mode", "grid", "--samples", "12", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    document = json.loads((out / "metrics.json").read_text())
+    assert document["mode"] == "grid" and "physical_distance_m" not in document
+    assert "physical distance" not in result.stdout
 
 
 def test_demo_runs_and_summarises(tmp_path):
     result = rover_sim("demo", "--out", str(tmp_path / "demo"), "--quiet")
     assert result.returncode == 0, result.stderr
-    assert "final RMS error" in result.stdout and "grid distance" in result.stdout
-    assert (tmp_path / "demo" / "metrics.json").exists()
+    assert "final RMS error" in result.stdout
+    assert "grid distance" in result.stdout and "physical distance" in result.stdout
+    document = json.loads((tmp_path / "demo" / "metrics.json").read_text())
+    assert document["mode"] == "physics" and len(document["samples"]) == 60
 
 
 def _readme_plugin() -> str:
@@ -113,6 +125,9 @@ BAD_INPUT = [
     (["--noise", "-1"], ["--noise"]),
     (["--noise", "nan"], ["--noise"]),
     (["--mode", "teleport"], ["unknown mode 'teleport'"]),
+    (["--speed-limit", "-1"], ["speed limit", "-1"]),
+    (["--world-scale", "3"], ["world scale", "3"]),
+    (["--mode", "grid", "--gravity", "3.7"], ["physics only"]),
     (["--strategy", "snake", "--horizon", "nn"], ["no option 'horizon'"]),
     (["--terrain-option", "grid_size=2"], ["grid_size", "at least 3"]),
     (["--terrain-option", "colour=red"], ["no option 'colour'", "grid_size"]),
@@ -168,7 +183,7 @@ def test_geotiff_terrain_runs_and_rasters_that_do_not_overlap_are_an_error(tmp_p
     out = tmp_path / "run"
     result = rover_sim(
         "run", "--dem", str(dem), "--science", str(science), "--dem-scale", "0.5", "--dem-nodata", "32767",
-        "--science-nodata", "-9999", "--samples", "12", "--out", str(out), "--quiet",
+        "--science-nodata", "-9999", "--samples", "12", "--mode", "grid", "--out", str(out), "--quiet",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     document = json.loads((out / "metrics.json").read_text())
@@ -198,7 +213,15 @@ def test_terrain_export_writes_geotiffs_that_read_back_as_the_same_terrain(tmp_p
     result = rover_sim("terrain", "export", "lunar-3km", "--out", str(tmp_path))
     assert result.returncode == 0, result.stderr
     command = result.stdout.strip().splitlines()[-1].split("read them back: ", 1)[1]
-    arguments = command.split()[1:-2] + ["--samples", "10", "--out", str(tmp_path / "run"), "--quiet"]
+    arguments = command.split()[1:-2] + [
+        "--samples",
+        "10",
+        "--mode",
+        "grid",
+        "--out",
+        str(tmp_path / "run"),
+        "--quiet",
+    ]
     run = rover_sim(*arguments)
     assert run.returncode == 0, run.stderr
     document = json.loads((tmp_path / "run" / "metrics.json").read_text())

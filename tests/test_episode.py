@@ -77,7 +77,9 @@ def test_unusable_waypoints_are_rejected_recorded_and_replaced(small_parabola):
 
 
 def test_metrics_json_same_seed_same_record_other_seed_different(tmp_path):
-    config = RunConfig(terrain="parabola", model="gp", strategy="active", horizon="local", samples=14)
+    config = RunConfig(
+        terrain="parabola", model="gp", strategy="active", horizon="local", samples=14, mode="grid"
+    )
     first = execute(config, tmp_path / "a")
     again = execute(config, tmp_path / "b")
     other = execute(RunConfig(**{**config.__dict__, "seed": 1}), tmp_path / "c")
@@ -91,7 +93,7 @@ def test_metrics_json_same_seed_same_record_other_seed_different(tmp_path):
 
 
 def test_metrics_json_holds_every_documented_key(tmp_path):
-    document = execute(RunConfig(samples=12, model="gp"), tmp_path / "run")
+    document = execute(RunConfig(samples=12, model="gp", mode="grid"), tmp_path / "run")
     required = {
         "terrain", "model", "strategy", "seed", "mode", "samples", "rms", "mean_variance",
         "fit_seconds", "grid_distance_m", "convergence", "min_location_error_m",
@@ -116,7 +118,7 @@ def test_metrics_json_holds_every_documented_key(tmp_path):
 def test_an_existing_run_is_not_overwritten_without_asking(tmp_path):
     from rover_sim.errors import UserError
 
-    config = RunConfig(samples=10)
+    config = RunConfig(samples=10, mode="grid")
     execute(config, tmp_path / "run")
     before = (tmp_path / "run" / "metrics.json").read_bytes()
     with pytest.raises(UserError, match="already holds a run"):
@@ -131,6 +133,7 @@ def test_a_bnn_run_is_deterministic_for_a_seed(tmp_path):
         model="bnn",
         strategy="active",
         samples=13,
+        mode="grid",
         model_options={"iterations": 100, "mc_samples": 50},
     )
     first, again = execute(config, None), execute(config, None)
@@ -147,6 +150,8 @@ def test_a_user_model_loads_from_a_file(tmp_path):
     (tmp_path / "nearest.py").write_text(
         "import numpy as np\n\n\n" + inspect.getsource(conftest.NearestNeighbourModel)
     )
-    document = execute(RunConfig(model=f"{tmp_path / 'nearest.py'}:NearestNeighbourModel", samples=12), None)
+    document = execute(
+        RunConfig(model=f"{tmp_path / 'nearest.py'}:NearestNeighbourModel", samples=12, mode="grid"), None
+    )
     assert document["model"].endswith("nearest.py:NearestNeighbourModel")
     assert document["rms"][-1] is not None

@@ -1,0 +1,208 @@
+"""MuJoCo physics: heightfield placement, the rover's mobility, faults, physical metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rover_sim.controller import ControllerParams, DriveCommand, drive_command, wheel_commands
+from rover_sim.episode import run_episode
+from rover_sim.physics import PhysicsMover, physical_metrics
+from rover_sim.registry import make_strategy
+from rover_sim.rover import SOJOURNER, STEER_NAMES
+from rover_sim.scene import build_scene
+from terrains.base import Raster, terrain_from_rasters
+from tests.conftest import NearestNeighbourModel
+
+
+def plane_terrain(
+    *, slope_deg: float = 0.0, wall_at_m: float | None = None, wall_deg: float = 45.0, size_m=40.0
+):
+    """A square test world: a plane rising along +x, or flat ground with a wall at x = wall_at_m."""
+    resolution = 0.25
+    axis = np.arange(-size_m / 2 - 4, size_m / 2 + 4 + 1e-9, resolution)
+    x, _ = np.meshgrid(axis, axis)
+    z = math.tan(math.radians(slope_deg)) * x
+    if wall_at_m is not None:
+        z = np.where(x > wall_at_m, (x - wall_at_m) * math.tan(math.radians(wall_deg)), 0.0)
+    elevation = Raster(z, axis[0], axis[0], resolution, resolution)
+    science = Raster(x / size_m, axis[0], axis[0], resolution, resolution)
+    return terrain_from_rasters(
+        "plane", elevation, science, centre_xy_m=(0.0, 0.0), grid_size=11, grid_spacing_m=size_m / 10,
+        metres_per_unit=1.0, science_blind_stride=2,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("name", ["townsend", "lunar-3km"])
+def test_heightfield_orientation_and_scale_by_ray_cast(name):
+    from rover_sim.registry import make_terrain
+
+    terrain = make_terrain(name)
+    scene = build_scene(terrain)
+    rng = np.random.default_rng(0)
+    x_min, x_max, y_min, y_max = terrain.bounds_m
+    points = np.column_stack([rng.uniform(x_min, x_max, 40), rng.uniform(y_min, y_max, 40)])
+    # Inside one cell MuJoCo's two triangles and the bilinear patch differ by at most a
+    # quarter of the cell's twist |z00 + z11 - z01 - z10|; beyond that is a placement error.
+    raster = terrain.elevation
+    col = ((points[:, 0] - raster.x0_m) // raster.dx_m).astype(int)
+    row = ((points[:, 1] - raster.y0_m) // raster.dy_m).astype(int)
+    z = raster.values
+    twist = np.abs(z[row, col] + z[row + 1, col + 1] - z[row, col + 1] - z[row + 1, col])
+    tolerance = twist / 4 + 1e-3
+    assert np.all(np.abs(scene.ray_height(points) - terrain.height_at(points)) <= tolerance)
+
+
+def test_ray_cast_distinguishes_north_from_south_and_east_from_west():
+    # A plane rising to the north-east: a flipped row or column order would invert it.
+    axis = np.arange(-10, 10.01, 0.5)
+    x, y = np.meshgrid(axis, axis)
+    elevation = Raster(0.1 * x + 0.3 * y, -10, -10, 0.5, 0.5)
+    terrain = terrain_from_rasters(
+        "tilted", elevation, elevation, centre_xy_m=(0, 0), grid_size=5, grid_spacing_m=4.0,
+        metres_per_unit=1.0, science_blind_stride=1,
+    )  # fmt: skip
+    scene = build_scene(terrain)
+    points = np.array([[-8.0, -8.0], [8.0, -8.0], [-8.0, 8.0], [3.3, 7.1]])
+    np.testing.assert_allclose(scene.ray_height(points), 0.1 * points[:, 0] + 0.3 * points[:, 1], atol=1e-4)
+
+
+def test_gravity_is_the_terrains_and_configurable():
+    from rover_sim.registry import make_terrain
+
+    assert build_scene(make_terrain("lunar-3km")).model.opt.gravity[2] == pytest.approx(-1.62)
+    assert build_scene(plane_terrain()).model.opt.gravity[2] == pytest.approx(-9.81)
+    assert build_scene(plane_terrain(), gravity_m_s2=3.71).model.opt.gravity[2] == pytest.approx(-3.71)
+
+
+def test_rover_is_sojourner_sized():
+    assert SOJOURNER.total_mass_kg == pytest.approx(10.6, abs=0.3)
+    assert 2 * SOJOURNER.wheel_radius_m == pytest.approx(0.13)
+    scene = build_scene(plane_terrain())
+    chassis = scene.physics.model.name2id("chassis", "body")
+    assert scene.model.body_subtreemass[chassis] == pytest.approx(SOJOURNER.total_mass_kg, rel=0.05)
+    assert scene.model.nu == 10  # six drive motors, four steering motors
+
+
+def _leg(terrain, start, target):
+    mover = PhysicsMover()
+    mover.reset(terrain, np.array(start, dtype=float))
+    return mover, mover.move(np.array(target, dtype=float))
+
+
+def test_on_flat_ground_the_rover_reaches_a_point_10_m_away():
+    mover, move = _leg(plane_terrain(), (-5.0, -2.0), (3.0, 4.0))  # 10 m away, off the rover's nose
+    assert move.reached and move.info["fault"] is None
+    assert np.linalg.norm(move.xy_m - [3.0, 4.0]) <= mover.options.controller.arrival_tolerance_m + 0.02
+    # The physical path is at least the straight line, and not much more on flat ground.
+    assert 10.0 - 0.2 <= move.info["distance_m"] <= 10.0 * 1.1
+    assert abs(move.info["wheel_distance_m"] / move.info["distance_m"] - 1) < 0.05
+    assert move.info["energy_j"] > 0 and move.info["drive_time_s"] >= 10.0 / 0.2
+
+
+def test_the_rover_climbs_a_15_degree_slope():
+    _, move = _leg(plane_terrain(slope_deg=15.0), (-6.0, 0.0), (6.0, 0.0))
+    assert move.reached
+    assert move.info["max_tilt_deg"] == pytest.approx(15.0, abs=3.0)
+    # Climbing 12 m at 15 degrees lifts 10.6 kg by 3.1 m: at least m g h of work.
+    assert move.info["energy_j"] > SOJOURNER.total_mass_kg * 9.81 * 12 * math.sin(math.radians(15))
+
+
+def test_on_a_45_degree_wall_the_rover_is_stuck_and_the_run_goes_on():
+    terrain = plane_terrain(wall_at_m=4.0)
+    grid_cells = terrain.grid_xy_m
+    # Cells on the flat, then one high up the wall, then back on the flat.
+    flat = [i for i, (x, y) in enumerate(grid_cells) if x < 0 and abs(y) < 1]
+    wall = [i for i, (x, y) in enumerate(grid_cells) if x > 12 and abs(y) < 1]
+
+    class Plan:
+        def reset(self, grid, start, rng):
+            self.plan = [flat[-1], wall[0], flat[0], flat[1]]
+
+        def propose(self, observation):
+            return tuple(terrain.grid_xy_m[self.plan[observation.step]])
+
+    # A seed whose random start cell is on the flat part (the start cell depends on the seed only).
+    seed = next(
+        k for k in range(100)
+        if terrain.grid_xy_m[np.random.default_rng(np.random.SeedSequence(k).spawn(3)[0]).integers(121), 0] < 0
+    )  # fmt: skip
+    mover = PhysicsMover()
+    result = run_episode(
+        terrain, NearestNeighbourModel(), Plan(), seed=seed, samples=4, seed_samples=2, mover=mover
+    )
+    legs = [s.leg for s in result.samples]
+    assert legs[1]["fault"] == "stuck" and not result.samples[1].reached
+    assert result.samples[1].xy_m[0] < 6.0  # it stopped at the foot of the wall
+    assert all(s.reached for s in result.samples[2:]), "the run goes on after the fault"
+    metrics = physical_metrics(legs, None)
+    assert metrics["failed_legs"]["stuck"] == 1
+    assert metrics["waypoints_reached"] == pytest.approx(3 / 4)
+
+
+def test_a_tipped_rover_is_recovered_upright():
+    terrain = plane_terrain()
+    mover = PhysicsMover()
+    mover.reset(terrain, np.zeros(2))
+    data = mover.scene.data
+    data.qpos[3:7] = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]  # rolled 90 degrees
+    move = mover.move(np.array([4.0, 0.0]))
+    assert move.info["fault"] == "tip_over"
+    assert mover._pose()[3] < 5.0  # upright again
+
+
+def test_a_physics_run_is_deterministic_for_a_seed_and_records_physical_metrics(tmp_path):
+    from rover_sim.run import RunConfig, execute
+
+    config = RunConfig(terrain="parabola", model="gp", strategy="active", samples=12, mode="physics")
+    first, again = execute(config, None), execute(config, None)
+    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+    strip = lambda d: {  # noqa: E731
+        k: ([{**s, "leg": {**s["leg"], "wall_s": None}} for s in v] if k == "samples" else v)
+        for k, v in d.items()
+        if k not in timing
+    }
+    assert strip(first) == strip(again)
+    for key in ("physical_distance_m", "wheel_distance_m", "drive_time_s", "energy_j"):
+        assert len(first[key]) == 12 and np.all(np.diff(first[key]) >= 0)
+    assert set(first["failed_legs"]) == {"stuck", "timeout", "tip_over", "unstable"}
+    assert 0 <= first["waypoints_reached"] <= 1 and first["max_tilt_deg"] > 0
+    assert "physical_distance_m" in first["convergence"]
+    # The rover measures where it stopped: within the arrival tolerance of the plan.
+    for sample in first["samples"]:
+        if sample["reached"]:
+            assert math.dist(sample["xy"], sample["planned_xy"]) <= 0.2
+
+
+def test_controller_is_a_pure_function_that_stops_inside_the_tolerance():
+    params = ControllerParams()
+    ahead = drive_command(0.0, 0.0, 0.0, 5.0, 0.0, params)
+    assert ahead.forward_m_s == pytest.approx(params.speed_limit_m_s) and ahead.turn_rad_s == 0
+    behind = drive_command(0.0, 0.0, 0.0, -5.0, 0.1, params)
+    assert behind.forward_m_s == 0 and behind.turn_rad_s != 0  # turn on the spot first
+    arrived = drive_command(0.0, 0.0, 1.0, 0.1, 0.0, params)
+    assert arrived.arrived and arrived.forward_m_s == 0 and arrived.turn_rad_s == 0
+    assert drive_command(0.0, 0.0, 0.0, 5.0, 0.0, params) == ahead
+
+
+def test_wheel_commands_turn_on_the_spot_without_skidding():
+    positions = SOJOURNER.wheel_positions_m()
+    angles, speeds = wheel_commands(
+        DriveCommand(0.0, 0.5, False, 1.0), positions, STEER_NAMES, wheel_radius_m=0.065
+    )
+    for name in STEER_NAMES:
+        x, y = positions[name]
+        # Each corner wheel points along the tangent of the circle about the centre.
+        assert abs(math.tan(angles[name]) - (-x / y)) < 1e-9
+        assert abs(speeds[name]) * 0.065 == pytest.approx(0.5 * math.hypot(x, y))
+    assert speeds["middle_left"] == pytest.approx(-speeds["middle_right"])
+
+
+def test_strategies_do_not_retry_a_waypoint_the_rover_could_not_reach():
+    terrain = plane_terrain(wall_at_m=8.0)
+    strategy = make_strategy("active", horizon="global")
+    result = run_episode(terrain, NearestNeighbourModel(), strategy, seed=3, samples=25, mover=PhysicsMover())
+    unreached = [tuple(s.planned_xy_m) for s in result.samples if not s.reached]
+    assert len(unreached) == len(set(unreached))
