@@ -164,16 +164,28 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
                 pos = [0, 0, 0]
             wheel = parent.add("body", name=f"wheel_{name}", pos=pos)
             wheel.add("joint", name=f"wheel_{name}", type="hinge", axis=[0, 1, 0], damping=0.01)
+            # Collision is a sphere of the wheel's radius (a third the cost of a cylinder on a
+            # heightfield, and the contact sits under the axle either way); the cylinder is visual.
             wheel.add(
                 "geom",
                 name=f"wheel_{name}",
+                type="sphere",
+                size=[r],
+                mass=spec.wheel_mass_kg,
+                friction=[spec.friction, 0.005, 0.0001],
+                rgba=[0.35, 0.35, 0.38, 0],
+                contype=1,
+                conaffinity=0,
+                group=3,
+            )
+            wheel.add(
+                "geom",
                 type="cylinder",
                 size=[r, spec.wheel_width_m / 2],
                 zaxis=[0, 1, 0],
-                mass=spec.wheel_mass_kg,
-                friction=[spec.friction, 0.005, 0.0001],
+                mass=0,
                 rgba=[0.35, 0.35, 0.38, 1],
-                contype=1,
+                contype=0,
                 conaffinity=0,
             )
             root.actuator.add(

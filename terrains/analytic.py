@@ -77,7 +77,7 @@ def parabola(
     *,
     metres_per_unit: float = 20.0,
     vertical_scale_m: float = 1.7,
-    resolution_m: float = 0.1,
+    resolution_m: float = 0.25,
     grid_size: int = 21,
     world_scale: float = 1.0,
 ) -> Terrain:
@@ -103,7 +103,7 @@ def townsend(
     *,
     metres_per_unit: float = 20.0,
     vertical_scale_m: float = 0.9,
-    resolution_m: float = 0.1,
+    resolution_m: float = 0.25,
     grid_size: int = 21,
     world_scale: float = 1.0,
 ) -> Terrain:

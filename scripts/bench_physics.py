@@ -1,0 +1,116 @@
+#!/usr/bin/env python3
+"""Physics benchmark: real-time factor of the default rover, and how many waypoints it reaches.
+
+The real-time factor is simulated seconds per wall second while the rover drives a
+science-blind snake over the parabola, one core, no rendering, no model fitting (so only
+physics and the controller are timed). The reach rate is the fraction of waypoints reached
+in a full default run (GP active learner, local horizon) on each terrain.
+
+    python scripts/bench_physics.py                 # RTF + reach rates on parabola, townsend
+    python scripts/bench_physics.py --terrains parabola,townsend,lunar-3km
+    python scripts/bench_physics.py --smoke         # a few legs, for CI
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+# One core: the real-time factor is quoted per core.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+
+def realtime_factor(legs: int) -> dict:
+    from rover_sim.physics import PhysicsMover
+    from rover_sim.registry import make_terrain
+    from strategies.science_blind import snake_path
+
+    terrain = make_terrain("parabola")
+    lookup = {(int(r), int(c)): i for i, (r, c) in enumerate(terrain.grid_cells)}
+    order = [lookup[cell] for cell in snake_path(*terrain.grid_shape)][:: terrain.science_blind_stride]
+    mover = PhysicsMover()
+    mover.reset(terrain, terrain.grid_xy_m[order[0]])
+    start_sim = mover.scene.data.time
+    start = time.perf_counter()
+    reached = 0
+    for cell in order[1 : legs + 1]:
+        reached += mover.move(terrain.grid_xy_m[cell]).reached
+    wall = time.perf_counter() - start
+    simulated = mover.scene.data.time - start_sim
+    return {
+        "name": "physics, parabola snake, no rendering",
+        "legs": legs,
+        "simulated_s": simulated,
+        "wall_s": wall,
+        "realtime_factor": simulated / wall,
+        "reached": reached / legs,
+    }
+
+
+def reach_rate(terrain: str, samples: int | None, world_scale: float | None) -> dict:
+    from rover_sim.run import RunConfig, execute
+
+    config = RunConfig(
+        terrain=terrain, model="gp", strategy="active", horizon="local", samples=samples, world_scale=world_scale
+    )
+    started = time.perf_counter()
+    document = execute(config, None)
+    return {
+        "name": f"default run on {terrain}" + (f" (world scale {world_scale})" if world_scale else ""),
+        "samples": len(document["samples"]),
+        "waypoints_reached": document["waypoints_reached"],
+        "failed_legs": document["failed_legs"],
+        "grid_distance_m": document["grid_distance_m"][-1],
+        "physical_distance_m": document["physical_distance_m"][-1],
+        "drive_time_s": document["drive_time_s"][-1],
+        "wall_s": time.perf_counter() - started,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--terrains", default="parabola,townsend", help="terrains for the reach-rate runs")
+    parser.add_argument("--legs", type=int, default=60, help="legs timed for the real-time factor")
+    parser.add_argument("--samples", type=int, help="samples per reach-rate run (default: the paper's)")
+    parser.add_argument("--world-scale", type=float, help="world scale for the lunar terrains")
+    parser.add_argument("--smoke", action="store_true", help="3 legs and 12-sample runs on the parabola")
+    parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    args = parser.parse_args(argv)
+    if args.smoke:
+        args.legs, args.samples, args.terrains = 3, 12, "parabola"
+
+    import torch
+
+    torch.set_num_threads(1)
+    rows = [realtime_factor(args.legs)]
+    print(
+        f"real-time factor: {rows[0]['realtime_factor']:.0f}x "
+        f"({rows[0]['simulated_s']:.0f} s simulated in {rows[0]['wall_s']:.1f} s wall, {args.legs} legs, "
+        f"target >= 100x)",
+        flush=True,
+    )
+    for terrain in [t for t in args.terrains.split(",") if t]:
+        scale = args.world_scale if terrain.startswith("lunar") else None
+        row = reach_rate(terrain, args.samples, scale)
+        rows.append(row)
+        failed = {k: v for k, v in row["failed_legs"].items() if v}
+        print(
+            f"{row['name']}: {100 * row['waypoints_reached']:.1f} % of {row['samples']} waypoints reached "
+            f"(target >= 95 %), failed legs {failed or 'none'}; grid {row['grid_distance_m']:.0f} m, "
+            f"driven {row['physical_distance_m']:.0f} m, {row['drive_time_s'] / 60:.0f} min simulated, "
+            f"{row['wall_s']:.0f} s wall",
+            flush=True,
+        )
+    if args.json:
+        with open(args.json, "w") as stream:
+            json.dump(rows, stream, indent=1, default=float)
+    return 0 if np.isfinite(rows[0]["realtime_factor"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
