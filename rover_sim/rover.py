@@ -214,6 +214,8 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
     root.equality.add("joint", joint1="rocker_left", joint2="rocker_right", polycoef=[0, -1, 0, 0, 0])
     root.sensor.add("framepos", name="position", objtype="site", objname="imu")
     root.sensor.add("framequat", name="orientation", objtype="site", objname="imu")
+    # Chassis up-axis in the world frame: tilt = acos(z component).
+    root.sensor.add("framezaxis", name="up", objtype="site", objname="imu")
     root.sensor.add("gyro", name="gyro", site="imu")
     root.sensor.add("accelerometer", name="accelerometer", site="imu")
     return chassis

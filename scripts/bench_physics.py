@@ -56,7 +56,12 @@ def reach_rate(terrain: str, samples: int | None, world_scale: float | None) -> 
     from rover_sim.run import RunConfig, execute
 
     config = RunConfig(
-        terrain=terrain, model="gp", strategy="active", horizon="local", samples=samples, world_scale=world_scale
+        terrain=terrain,
+        model="gp",
+        strategy="active",
+        horizon="local",
+        samples=samples,
+        world_scale=world_scale,
     )
     started = time.perf_counter()
     document = execute(config, None)

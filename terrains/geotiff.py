@@ -34,6 +34,7 @@ from terrains.base import (
     Terrain,
     TerrainError,
     overlap_extent_m,
+    positive_number,
     swath_centre_m,
     terrain_from_rasters,
 )
@@ -571,8 +572,8 @@ def terrain_from_geotiff(
         TerrainError: unreadable files, rasters that do not overlap, a grid under 3x3,
             no cell with data, or bad options.
     """
-    metres_per_unit = _positive_option("metres_per_unit", metres_per_unit)
-    gravity_m_s2 = _positive_option("gravity_m_s2", gravity_m_s2)
+    metres_per_unit = positive_number("metres_per_unit", metres_per_unit)
+    gravity_m_s2 = positive_number("gravity_m_s2", gravity_m_s2)
     if isinstance(science_blind_stride, bool) or not isinstance(science_blind_stride, (int, np.integer)):
         raise TerrainError(f"science_blind_stride must be a positive integer, got {science_blind_stride!r}")
     if science_blind_stride < 1:
@@ -603,7 +604,7 @@ def terrain_from_geotiff(
             )
         else:
             spacing_m = max(science.dx_m, science.dy_m)
-    spacing_m = _positive_option("spacing_m", spacing_m)
+    spacing_m = positive_number("spacing_m", spacing_m)
 
     x_min, x_max, y_min, y_max = overlap_extent_m(elevation, science, labels=labels)
     centre_x, centre_y = swath_centre_m(elevation, science, labels=labels)
@@ -620,7 +621,7 @@ def terrain_from_geotiff(
                 "pass a smaller spacing_m"
             )
     else:
-        swath_m = _positive_option("swath_m", swath_m)
+        swath_m = positive_number("swath_m", swath_m)
         ratio = swath_m / (2 * spacing_m)
         half_cells = int(round(ratio))
         if abs(ratio - half_cells) > 1e-6 * max(1.0, ratio) or half_cells < 1:
@@ -650,12 +651,3 @@ def terrain_from_geotiff(
         field_name=field_name if field_name is not None else default_field,
         field_units=field_units if field_units is not None else default_units,
     )
-
-
-def _positive_option(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TerrainError(f"{name} must be a positive number, got {value!r}")
-    number = float(value)
-    if not (math.isfinite(number) and number > 0):
-        raise TerrainError(f"{name} must be a positive number, got {value!r}")
-    return number

@@ -206,3 +206,37 @@ def test_strategies_do_not_retry_a_waypoint_the_rover_could_not_reach():
     result = run_episode(terrain, NearestNeighbourModel(), strategy, seed=3, samples=25, mover=PhysicsMover())
     unreached = [tuple(s.planned_xy_m) for s in result.samples if not s.reached]
     assert len(unreached) == len(set(unreached))
+
+
+def test_sensors_report_pose_wheels_torque_and_tilt():
+    mover = PhysicsMover()
+    mover.reset(plane_terrain(slope_deg=10.0), np.zeros(2))
+    physics = mover.scene.physics
+    names = [physics.model.id2name(i, "sensor") for i in range(physics.model.nsensor)]
+    for expected in ("position", "orientation", "up", "gyro", "accelerometer", "angle_front_left",
+                     "speed_front_left", "torque_front_left", "steer_angle_front_left"):  # fmt: skip
+        assert expected in names
+    up = physics.named.data.sensordata["up"]
+    tilt = math.degrees(math.acos(up[2]))
+    assert tilt == pytest.approx(10.0, abs=1.5)
+    assert tilt == pytest.approx(mover._pose()[3], abs=0.01)  # sensors lag qpos by one step
+
+
+def test_a_non_finite_state_is_an_unstable_leg_and_the_rover_is_recovered():
+    mover = PhysicsMover()
+    mover.reset(plane_terrain(), np.zeros(2))
+    mover.scene.data.qvel[0] = np.nan
+    move = mover.move(np.array([4.0, 0.0]))
+    assert move.info["fault"] == "unstable" and not move.reached
+    assert np.all(np.isfinite(mover.scene.data.qpos))
+    assert mover.move(np.array([4.0, 0.0])).reached  # and it drives on
+
+
+def test_a_leg_over_its_time_budget_is_a_timeout():
+    from rover_sim.physics import PhysicsOptions
+
+    mover = PhysicsMover(options=PhysicsOptions(leg_time_base_s=5.0, leg_time_per_m_s=0.0))
+    mover.reset(plane_terrain(), np.zeros(2))
+    move = mover.move(np.array([8.0, 0.0]))
+    assert move.info["fault"] == "timeout"
+    assert 5.0 <= move.info["drive_time_s"] <= 5.0 + mover.options.settle_max_s + 0.1
