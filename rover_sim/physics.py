@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
@@ -25,7 +26,7 @@ from rover_sim.rover import SOJOURNER, STEER_NAMES, WHEEL_NAMES, RoverSpec
 from rover_sim.scene import DEFAULT_TIMESTEP_S, Scene, build_scene
 from terrains.base import Terrain
 
-__all__ = ["PhysicsOptions", "PhysicsMover", "FAULTS", "physical_metrics"]
+__all__ = ["PhysicsOptions", "PhysicsMover", "PhysicsObserver", "FAULTS", "physical_metrics"]
 
 FAULTS = ("stuck", "timeout", "tip_over", "unstable")
 #: Steering error (rad) below which the drive wheels may turn.
@@ -74,6 +75,18 @@ class PhysicsOptions:
     gravity_m_s2: float | None = None
 
 
+class PhysicsObserver(Protocol):
+    """Watches the simulation (telemetry, rendering); must not change it.
+
+    ``on_physics_reset`` is called once the rover is placed at the start;
+    ``on_physics_step`` after every control period, with the leg's target (2,) in metres.
+    """
+
+    def on_physics_reset(self, scene: Scene) -> None: ...
+
+    def on_physics_step(self, scene: Scene, target_xy_m: np.ndarray) -> None: ...
+
+
 def _yaw_and_tilt(quaternion: np.ndarray) -> tuple[float, float]:
     w, x, y, z = quaternion
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
@@ -86,9 +99,16 @@ class PhysicsMover:
 
     mode = "physics"
 
-    def __init__(self, *, rover: RoverSpec = SOJOURNER, options: PhysicsOptions | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        rover: RoverSpec = SOJOURNER,
+        options: PhysicsOptions | None = None,
+        observers: Sequence[PhysicsObserver] = (),
+    ) -> None:
         self.rover = rover
         self.options = options or PhysicsOptions()
+        self.observers = tuple(observers)
         self.scene: Scene | None = None
 
     # -- set-up ------------------------------------------------------------------------
@@ -113,8 +133,12 @@ class PhysicsMover:
         self._period_s = self._steps * model.opt.timestep
         self.max_tilt_deg = 0.0
         self._place(np.asarray(start_xy_m, dtype=np.float64), yaw=0.0)
+        observers, self.observers = self.observers, ()  # the initial drop onto the ground is not shown
         self._settle(2.0)
+        self.observers = observers
         self._good = (data.qpos[:2].copy(), self._pose()[2])
+        for observer in self.observers:
+            observer.on_physics_reset(self.scene)
 
     def _joint(self, name: str) -> int:
         return mujoco.mj_name2id(self.scene.model, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -147,8 +171,11 @@ class PhysicsMover:
     def _settle(self, seconds: float) -> None:
         data = self.scene.data
         data.ctrl[: len(WHEEL_NAMES)] = 0.0  # stop the wheels, leave the steering where it is
+        here = data.qpos[:2].copy()
         for _ in range(int(seconds / self._period_s)):
             mujoco.mj_step(self.scene.model, data, nstep=self._steps)
+            for observer in self.observers:
+                observer.on_physics_step(self.scene, here)
             if np.linalg.norm(data.qvel[:3]) < self.options.settle_speed_m_s:
                 break
 
