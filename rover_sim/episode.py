@@ -129,6 +129,9 @@ class EpisodeCallback:
     def on_start(self, terrain: Terrain, grid: Grid, start_xy_m: np.ndarray, total: int) -> None:
         """Before the first sample."""
 
+    def on_prediction(self, index: int, mean: np.ndarray, variance: np.ndarray) -> None:
+        """After the fit that follows sample ``index``: (m,) mean and variance on the grid."""
+
     def on_sample(self, sample: Sample, rms: float | None, mean_variance: float | None) -> None:
         """After each sample (and the fit that follows it, if any)."""
 
@@ -271,6 +274,9 @@ def run_episode(
             predict_seconds.append(time.perf_counter() - toc)
             error = rms_error(mean, terrain.truth)
             spread = float(np.mean(variance))
+            for callback in callbacks:
+                if hasattr(callback, "on_prediction"):
+                    callback.on_prediction(index, mean, variance)
         else:
             fit_seconds.append(None)
             predict_seconds.append(None)
