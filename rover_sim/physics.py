@@ -215,6 +215,8 @@ class PhysicsMover:
             data.ctrl[: len(WHEEL_NAMES)] = [drive * speeds[n] for n in WHEEL_NAMES]
             data.ctrl[len(WHEEL_NAMES) :] = [angles[n] for n in STEER_NAMES]
             mujoco.mj_step(model, data, nstep=self._steps)
+            for observer in self.observers:
+                observer.on_physics_step(self.scene, target)
             if (
                 not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)))
                 or self._warning_count() > warnings

@@ -5,9 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -18,6 +16,7 @@ import numpy as np
 from rover_sim.episode import DEFAULT_SEED_SAMPLES, EpisodeCallback, EpisodeResult, Sample, run_episode
 from rover_sim.errors import UserError
 from rover_sim.registry import build, make_model, make_strategy, make_terrain
+from terrains.atomic import atomic_path
 from terrains.base import Terrain
 
 __all__ = ["RunConfig", "load_terrain", "execute", "metrics_document", "write_json_atomic", "MODES"]
@@ -185,29 +184,14 @@ def mover_gravity(config: RunConfig, terrain: Terrain) -> float:
 def write_json_atomic(path: Path, document: dict[str, Any]) -> None:
     """Write JSON so that a crash leaves either the old file or the new one, never half."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            json.dump(document, stream, indent=1, allow_nan=False)
-            stream.write("\n")
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as temporary:
+        temporary.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
 
 
 def write_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
     """Write a compressed ``.npz`` through a temporary file and a rename."""
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    os.close(handle)
-    try:
+    with atomic_path(path, suffix=".npz") as temporary:
         np.savez_compressed(temporary, **arrays)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def prepare_out_dir(out: Path, *, overwrite: bool) -> None:

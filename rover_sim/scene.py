@@ -25,8 +25,9 @@ from dm_control import mjcf  # noqa: E402
 
 from rover_sim.rover import SOJOURNER, RoverSpec, add_rover  # noqa: E402
 from terrains.base import Terrain  # noqa: E402
+from terrains.mesh import science_colours  # noqa: E402
 
-__all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S", "science_colours"]
+__all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S"]
 
 DEFAULT_TIMESTEP_S = 0.005
 #: Solid depth below the lowest terrain point, so nothing falls through thin regions.
@@ -34,24 +35,6 @@ HFIELD_BASE_M = 1.0
 #: Height range given to a flat heightfield (MuJoCo needs a positive size_z).
 FLAT_RELIEF_M = 1e-3
 OVERHEAD_FOVY_DEG = 45.0
-
-# A perceptually ordered colour map (dark blue - teal - green - yellow), anchors only.
-_COLOUR_ANCHORS = np.array(
-    [[0.27, 0.00, 0.33], [0.23, 0.32, 0.55], [0.13, 0.57, 0.55], [0.37, 0.79, 0.38], [0.99, 0.91, 0.14]]
-)
-
-
-def science_colours(values: np.ndarray) -> np.ndarray:
-    """RGB in [0, 1] for each value, (..., 3); NaN (no data) is mid grey."""
-    finite = np.isfinite(values)
-    low, high = (np.nanmin(values), np.nanmax(values)) if finite.any() else (0.0, 1.0)
-    t = np.clip((np.nan_to_num(values, nan=low) - low) / max(high - low, 1e-12), 0, 1)
-    position = t * (len(_COLOUR_ANCHORS) - 1)
-    i = np.minimum(position.astype(int), len(_COLOUR_ANCHORS) - 2)
-    f = (position - i)[..., None]
-    rgb = _COLOUR_ANCHORS[i] * (1 - f) + _COLOUR_ANCHORS[i + 1] * f
-    rgb[~finite] = 0.5
-    return rgb
 
 
 def _png(rgb: np.ndarray) -> bytes:

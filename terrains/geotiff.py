@@ -22,13 +22,13 @@ import contextlib
 import logging
 import math
 import os
-import tempfile
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import numpy as np
 import tifffile
 
+from terrains.atomic import atomic_path
 from terrains.base import (
     Raster,
     Terrain,
@@ -176,14 +176,8 @@ def write_geotiff(
         )
         extratags.append((GDAL_METADATA_TAG, "s", 0, metadata, True))
 
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    try:
+    with atomic_path(path) as temporary:
         tifffile.imwrite(temporary, data, photometric="minisblack", metadata=None, extratags=extratags)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _format_number(value: float) -> str:

@@ -1,0 +1,686 @@
+"""Figures of one run: maps of the final model, learning curves and the trajectory.
+
+`run_figures` reads a run's ``metrics.json`` document and ``prediction.npz`` arrays (both
+described in the README) and writes three PNGs in the style of the paper's Figures 5-7:
+
+- ``maps.png``: truth, predicted mean, predictive variance and absolute error over the
+  planning grid, with the sample positions overlaid;
+- ``curves.png``: RMS error and mean variance against the number of samples (log axis),
+  and the distance travelled (grid chords, and the rover's own path in physics mode);
+- ``trajectory.png``: the planned waypoints and the driven path over the field or terrain.
+
+Figures are drawn on `matplotlib.figure.Figure` objects with an Agg canvas attached
+directly, so nothing here touches pyplot's global state or the user's chosen backend.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from terrains.atomic import atomic_path
+
+__all__ = ["run_figures", "grid_image", "FIGURE_NAMES"]
+
+#: Files `run_figures` writes, in order.
+FIGURE_NAMES = ("maps.png", "curves.png", "trajectory.png")
+
+# Colour maps: all perceptually uniform. Truth and prediction share one so they can be
+# compared; variance, error and elevation each get their own, so that the eye does not
+# compare a variance colour with a field colour.
+FIELD_CMAP = "viridis"
+VARIANCE_CMAP = "magma"
+ERROR_CMAP = "inferno"
+ELEVATION_CMAP = "cividis"
+# Cells without data are left transparent over a hatched background: any flat colour would
+# also occur in some colour map (grey is the middle of cividis, cream the top of magma).
+MISSING_HATCH = "////"
+MISSING_HATCH_COLOUR = "0.7"
+
+# Keys physics mode adds to the document; their presence is what marks a physics run.
+_PHYSICS_DISTANCES = {
+    "physical_distance_m": ("rover path (3D)", "tab:red", "-"),
+    "wheel_distance_m": ("wheel odometry", "tab:orange", ":"),
+}
+_GRID_DISTANCES = {
+    "grid_distance_m": ("grid chords (plane, Eq. 13)", "tab:blue", "-"),
+    "grid_distance_3d_m": ("grid chords (3D)", "tab:cyan", "--"),
+}
+
+
+class ElevationLike(Protocol):
+    """What the trajectory figure needs of an elevation raster (`terrains.base.Raster`)."""
+
+    values: np.ndarray  # (rows, cols) metres, row 0 south
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]: ...  # node x_min, x_max, y_min, y_max
+
+    @property
+    def dx_m(self) -> float: ...
+
+    @property
+    def dy_m(self) -> float: ...
+
+
+def run_figures(
+    document: Mapping[str, Any],
+    prediction: Mapping[str, np.ndarray],
+    out_dir: Path,
+    *,
+    terrain_elevation: ElevationLike | None = None,
+    track_xy: np.ndarray | None = None,
+    field_label: str = "science value",
+    dpi: int = 120,
+) -> list[Path]:
+    """Write ``maps.png``, ``curves.png`` and ``trajectory.png`` for one run.
+
+    Args:
+        document: the run's ``metrics.json`` content (grid or physics mode).
+        prediction: the run's ``prediction.npz`` arrays: ``grid_xy_m`` (m, 2) metres,
+            ``grid_cells`` (m, 2) int (row, col), ``truth``, ``mean``, ``variance`` (m,).
+            ``mean`` and ``variance`` may be all NaN when the model was never fit.
+        out_dir: folder for the PNGs; created if missing. Existing figures are replaced
+            (each atomically, so a reader never sees half a file).
+        terrain_elevation: the terrain's elevation raster; when given, the trajectory is
+            drawn over it instead of over the science field on the grid.
+        track_xy: (n, 2) dense pose track of the chassis, metres, drawn under the samples.
+        field_label: how to label the science field's colour bar (name and units).
+        dpi: resolution of the PNGs.
+
+    Returns:
+        The paths written, in the order of `FIGURE_NAMES`.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run = _RunView(document, prediction)
+    figures = (
+        _maps_figure(run, field_label),
+        _curves_figure(run),
+        _trajectory_figure(run, terrain_elevation, track_xy, field_label),
+    )
+    written = []
+    for name, figure in zip(FIGURE_NAMES, figures, strict=True):
+        written.append(_save_atomic(figure, out_dir / name, dpi))
+    return written
+
+
+def grid_image(values: np.ndarray, cells: np.ndarray, shape: Sequence[int]) -> np.ndarray:
+    """Scatter per-cell values onto the full lattice.
+
+    Args:
+        values: (m,) one value per planning cell.
+        cells: (m, 2) int (row, col) of each cell; row 0 is south.
+        shape: (rows, cols) of the lattice.
+    Returns:
+        (rows, cols) float64, NaN where the lattice has no cell (no data there).
+    """
+    image = np.full(tuple(int(n) for n in shape), np.nan)
+    cells = np.asarray(cells, dtype=np.int64)
+    image[cells[:, 0], cells[:, 1]] = np.asarray(values, dtype=np.float64)
+    return image
+
+
+class _RunView:
+    """The parts of a run the figures draw, as arrays, with nulls turned into NaN."""
+
+    def __init__(self, document: Mapping[str, Any], prediction: Mapping[str, np.ndarray]) -> None:
+        self.document = document
+        samples = document.get("samples") or []
+        self.count = len(samples)
+        self.sample_number = np.arange(1, self.count + 1)  # x axis: samples taken so far
+        self.planned_xy = _points([s.get("planned_xy") for s in samples])
+        self.driven_xy = _points([s.get("xy") for s in samples])
+        self.reached = np.array([bool(s.get("reached", True)) for s in samples], dtype=bool)
+        self.seed_samples = int(document.get("seed_samples") or 0)
+        self.start_xy = _point(document.get("start_xy"))
+        self.true_min_xy = _point(document.get("true_min_xy"))
+        self.physics = document.get("mode") == "physics" or any(k in document for k in _PHYSICS_DISTANCES)
+
+        self.grid_xy = np.asarray(prediction["grid_xy_m"], dtype=np.float64).reshape(-1, 2)
+        self.cells = np.asarray(prediction["grid_cells"], dtype=np.int64).reshape(-1, 2)
+        shape = document.get("grid_shape")
+        if shape is None:  # older or hand-made documents: the lattice the cells span
+            shape = (int(self.cells[:, 0].max()) + 1, int(self.cells[:, 1].max()) + 1)
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.spacing = float(document.get("grid_spacing_m") or _spacing_from(self.grid_xy, self.cells))
+        self.truth = np.asarray(prediction["truth"], dtype=np.float64)
+        self.mean = np.asarray(prediction["mean"], dtype=np.float64)
+        self.variance = np.asarray(prediction["variance"], dtype=np.float64)
+        self.fitted = bool(np.isfinite(self.mean).any())
+
+        # Lattice origin: every cell satisfies xy = origin + spacing * (col, row), so the
+        # median over cells is exact and ignores nothing but rounding.
+        self.origin = np.median(self.grid_xy - self.spacing * self.cells[:, ::-1], axis=0)
+        half = self.spacing / 2
+        rows, cols = self.shape
+        # imshow extent: cell centres sit on lattice nodes, so pixels reach half a cell out.
+        self.extent = (
+            self.origin[0] - half,
+            self.origin[0] + self.spacing * (cols - 1) + half,
+            self.origin[1] - half,
+            self.origin[1] + self.spacing * (rows - 1) + half,
+        )
+        #: height / width of the grid's map, for sizing figures around equal-aspect axes.
+        self.aspect = rows / cols
+
+        convergence = document.get("convergence") or {}
+        index = convergence.get("index")
+        self.converged_index = int(index) if convergence.get("converged") and index is not None else None
+
+    def series(self, key: str) -> np.ndarray:
+        """(count,) per-sample list ``key`` as float64, NaN for null or missing entries."""
+        values = self.document.get(key)
+        if not isinstance(values, Sequence):
+            return np.full(self.count, np.nan)
+        out = np.array([np.nan if v is None else float(v) for v in values], dtype=np.float64)
+        # Guard against a list of another length, so plotting never fails on shapes.
+        padded = np.full(self.count, np.nan)
+        padded[: min(len(out), self.count)] = out[: self.count]
+        return padded
+
+    def image(self, values: np.ndarray) -> np.ndarray:
+        return grid_image(values, self.cells, self.shape)
+
+    def title(self) -> str:
+        d = self.document
+        terrain = str(d.get("terrain", "?"))
+        # A GeoTIFF terrain is named by its path; the file name is what a reader needs.
+        if "/" in terrain or os.sep in terrain:
+            terrain = Path(terrain).name
+        strategy = str(d.get("strategy", "?"))
+        options = d.get("strategy_options") or {}
+        if "horizon" in options:
+            strategy += f" ({options['horizon']})"
+        noise = d.get("noise_variance")
+        noise_text = f", noise var {noise:g}" if isinstance(noise, (int, float)) and noise > 0 else ""
+        return (
+            f"{terrain} | model {d.get('model', '?')} | strategy {strategy} | "
+            f"{d.get('mode', '?')} mode | seed {d.get('seed', '?')}{noise_text}"
+        )
+
+
+def _points(items: Sequence[Any]) -> np.ndarray:
+    """(n, 2) float64 from a list of [x, y] (None → NaN row)."""
+    out = np.full((len(items), 2), np.nan)
+    for i, item in enumerate(items):
+        if item is not None:
+            out[i] = np.asarray(item, dtype=np.float64)[:2]
+    return out
+
+
+def _point(item: Any) -> np.ndarray | None:
+    return None if item is None else np.asarray(item, dtype=np.float64)[:2]
+
+
+def _spacing_from(grid_xy: np.ndarray, cells: np.ndarray) -> float:
+    """Lattice spacing from two cells in different columns (fallback when not recorded)."""
+    cols = cells[:, 1]
+    if cols.max() == cols.min():
+        return 1.0
+    a, b = int(np.argmin(cols)), int(np.argmax(cols))
+    return float((grid_xy[b, 0] - grid_xy[a, 0]) / (cols[b] - cols[a]))
+
+
+def _new_figure(width_in: float, height_in: float) -> Any:
+    """A standalone figure with an Agg canvas: no pyplot, no backend switch."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def _save_atomic(figure: Any, path: Path, dpi: int) -> Path:
+    """Render to a temporary file beside ``path``, then rename it into place."""
+    with atomic_path(path) as temporary:
+        figure.savefig(temporary, dpi=dpi, format="png")
+    return path
+
+
+def _cmap(name: str) -> Any:
+    from matplotlib import colormaps
+
+    return colormaps[name].with_extremes(bad=(0.0, 0.0, 0.0, 0.0))
+
+
+def _finite_range(*arrays: np.ndarray) -> tuple[float, float]:
+    finite = np.concatenate([a[np.isfinite(a)].ravel() for a in arrays])
+    if finite.size == 0:
+        return 0.0, 1.0
+    low, high = float(finite.min()), float(finite.max())
+    if high <= low:  # a constant map still needs a non-empty colour range
+        pad = max(abs(low) * 1e-3, 1e-12)
+        low, high = low - pad, high + pad
+    return low, high
+
+
+def _metres(value: float) -> str:
+    """A distance for a caption: three significant digits, no exponent below 1 km."""
+    return f"{value:.0f} m" if abs(value) >= 100 else f"{value:.3g} m"
+
+
+def _log_norm(image: np.ndarray, *, min_decades: float = 2.0) -> Any:
+    """A log colour scale when the positive values span ``min_decades`` or more, else None.
+
+    A GP's variance collapses by orders of magnitude near its samples; on a linear scale
+    everything but the far corners would be one colour.
+    """
+    from matplotlib.colors import LogNorm
+
+    positive = image[np.isfinite(image) & (image > 0)]
+    if positive.size == 0:
+        return None
+    low, high = float(positive.min()), float(positive.max())
+    if high < low * 10**min_decades:
+        return None
+    # Zeros (exact interpolation) would be masked as missing; clip them to the floor instead.
+    return LogNorm(low, high, clip=True)
+
+
+def _label_map_axes(ax: Any, *, left: bool = True, bottom: bool = True) -> None:
+    ax.set_aspect("equal")
+    # Shows through the transparent pixels of cells without data.
+    ax.patch.set_facecolor("white")
+    ax.patch.set_hatch(MISSING_HATCH)
+    ax.patch.set_edgecolor(MISSING_HATCH_COLOUR)
+    if bottom:
+        ax.set_xlabel("x east (m)")
+    if left:
+        ax.set_ylabel("y north (m)")
+
+
+def _overlay_samples(ax: Any, run: _RunView) -> None:
+    """Measurement positions: seed samples hollow, chosen samples filled."""
+    from matplotlib import patheffects
+
+    xy = run.driven_xy
+    seed = min(run.seed_samples, run.count)
+    hollow = ax.scatter(
+        xy[:seed, 0], xy[:seed, 1], s=20, facecolors="none", edgecolors="white", linewidths=1.1, zorder=3
+    )
+    # A dark halo keeps a white ring visible over the bright end of every colour map.
+    hollow.set_path_effects([patheffects.withStroke(linewidth=2.4, foreground="black")])
+    ax.scatter(xy[seed:, 0], xy[seed:, 1], s=14, c="white", edgecolors="black", linewidths=0.5, zorder=3)
+
+
+def _no_data_note(ax: Any, text: str) -> None:
+    ax.text(
+        0.5,
+        0.5,
+        text,
+        transform=ax.transAxes,
+        ha="center",
+        va="center",
+        fontsize=11,
+        bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.5"},
+        zorder=5,
+    )
+
+
+def _maps_figure(run: _RunView, field_label: str) -> Any:
+    """Paper Figs 5-7: truth, mean, variance and |error| over the planning grid."""
+    from matplotlib.colors import Normalize
+
+    figure = _new_figure(10.0, 2 * 3.8 * run.aspect + 1.4)
+    axes = figure.subplots(2, 2, sharex=True, sharey=True)
+    truth = run.image(run.truth)
+    mean = run.image(run.mean)
+    variance = run.image(run.variance)
+    error = np.abs(mean - truth)
+
+    # Truth and prediction share one colour scale, or their colours could not be compared.
+    # The scale is the truth's; a prediction that overshoots it shows as the end colours,
+    # which the colour bar's arrows then admit.
+    low, high = _finite_range(truth)
+    over = run.fitted and np.nanmax(mean) > high
+    under = run.fitted and np.nanmin(mean) < low
+    extend = {(False, False): "neither", (True, False): "max", (False, True): "min"}.get(
+        (over, under), "both"
+    )
+
+    panels = [
+        (axes[0, 0], truth, "truth", FIELD_CMAP, (low, high), field_label, "neither"),
+        (axes[0, 1], mean, "prediction (mean)", FIELD_CMAP, (low, high), field_label, extend),
+        (
+            axes[1, 0],
+            variance,
+            "uncertainty (variance)",
+            VARIANCE_CMAP,
+            "log",
+            "predictive variance",
+            "neither",
+        ),
+        (axes[1, 1], error, "absolute error |mean − truth|", ERROR_CMAP, None, "absolute error", "neither"),
+    ]
+    for ax, image, title, cmap, limits, label, arrows in panels:
+        norm = _log_norm(image) if limits == "log" else None
+        if norm is None:
+            vmin, vmax = limits if isinstance(limits, tuple) else _finite_range(image)
+            norm = Normalize(vmin, vmax)
+        shown = ax.imshow(
+            image,
+            origin="lower",  # row 0 is south
+            extent=run.extent,
+            cmap=_cmap(cmap),
+            norm=norm,
+            interpolation="nearest",  # one flat pixel per planning cell, as the model sees it
+        )
+        colorbar = figure.colorbar(shown, ax=ax, label=label, shrink=0.85, extend=arrows)
+        ax.set_title(title)
+        _overlay_samples(ax, run)
+        if image is not truth and not run.fitted:
+            _no_data_note(ax, "no model fit yet")
+            colorbar.set_ticks([])  # a scale for nothing would only mislead
+    for (row, col), ax in np.ndenumerate(axes):
+        _label_map_axes(ax, left=col == 0, bottom=row == 1)
+        ax.set_xlim(run.extent[:2])
+        ax.set_ylim(run.extent[2:])
+
+    summary = f"after {run.count} samples"
+    rms = run.series("rms")
+    if run.count and np.isfinite(rms[-1]):
+        summary += f": RMS error {rms[-1]:.3g}, mean variance {run.series('mean_variance')[-1]:.3g}"
+    location = run.document.get("min_location_error_m")
+    if isinstance(location, (int, float)) and math.isfinite(location):
+        summary += f", minimum located {_metres(location)} off"
+    summary += "  (○ seed samples, ● chosen samples"
+    if len(run.cells) < run.shape[0] * run.shape[1]:
+        summary += ", hatched: no data"
+    summary += ")"
+    figure.suptitle(f"{run.title()}\n{summary}", fontsize=11)
+    return figure
+
+
+def _curves_figure(run: _RunView) -> Any:
+    """RMS error and mean variance vs samples (log y), and distance travelled."""
+    figure = _new_figure(11.0, 4.6)
+    ax_error, ax_distance = figure.subplots(1, 2)
+    x = run.sample_number
+    rms = run.series("rms")
+    spread = run.series("mean_variance")
+
+    if run.seed_samples > 1:
+        # Before the seed samples are in there is no model, hence no curve: say why.
+        for ax in (ax_error, ax_distance):
+            ax.axvspan(0.5, min(run.seed_samples, max(run.count, 1)) + 0.5, color="0.92", zorder=0)
+        ax_error.text(
+            0.5 + min(run.seed_samples, max(run.count, 1)) / 2,
+            0.98,
+            "seed\nsamples",
+            transform=ax_error.get_xaxis_transform(),
+            ha="center",
+            va="top",
+            fontsize=8,
+            color="0.4",
+        )
+
+    plotted = False
+    for values, label, colour, marker in (
+        (rms, "RMS error (Eq. 1)", "tab:blue", "o"),
+        (spread, "mean predictive variance", "tab:purple", "s"),
+    ):
+        # Log axes cannot show zero or negative values; leave those out rather than fail.
+        positive = np.where(values > 0, values, np.nan)
+        if np.isfinite(positive).any():
+            ax_error.plot(x, positive, marker=marker, markersize=3, linewidth=1.4, color=colour, label=label)
+            plotted = True
+    if plotted:
+        ax_error.set_yscale("log")
+    else:
+        _no_data_note(ax_error, "no model fit yet")
+        ax_error.set_yticks([])
+    ax_error.set_xlabel("samples taken")
+    ax_error.set_ylabel("RMS error, mean variance (field units, units²)")
+    ax_error.set_title("learning curves")
+    ax_error.grid(True, which="major", alpha=0.4)
+    ax_error.grid(True, which="minor", alpha=0.15)
+
+    index = run.converged_index
+    if index is not None and index < run.count:
+        for ax in (ax_error, ax_distance):
+            ax.axvline(index + 1, color="tab:green", linestyle="--", linewidth=1.2, zorder=1)
+        if np.isfinite(rms[index]) and rms[index] > 0:
+            ax_error.plot(
+                index + 1,
+                rms[index],
+                marker="*",
+                markersize=13,
+                color="tab:green",
+                markeredgecolor="black",
+                linestyle="none",
+                label=f"converged at sample {index + 1} (e = {rms[index]:.3g})",
+                zorder=4,
+            )
+    elif run.count:
+        ax_error.plot([], [], linestyle="none", label="not converged (2 % settling)")
+    if plotted or index is not None:
+        ax_error.legend(loc="upper right", fontsize=8)
+
+    # The grid's chords are the paper's distance; physics adds the path the rover drove.
+    distances = dict(_GRID_DISTANCES)
+    if run.physics:
+        distances.update(_PHYSICS_DISTANCES)
+    for key, (label, colour, style) in distances.items():
+        values = run.series(key)
+        if np.isfinite(values).any():
+            ax_distance.plot(x, values, linestyle=style, linewidth=1.5, color=colour, label=label)
+    ax_distance.set_xlabel("samples taken")
+    ax_distance.set_ylabel("cumulative distance (m)")
+    ax_distance.set_title("distance: grid vs physical" if run.physics else "distance on the grid")
+    ax_distance.grid(True, alpha=0.4)
+    if ax_distance.get_lines():
+        ax_distance.legend(loc="upper left", fontsize=8)
+    if run.physics:
+        facts = []
+        slip = run.document.get("slip")
+        if isinstance(slip, (int, float)) and math.isfinite(slip):
+            facts.append(f"slip {slip:.1%}")
+        reached = run.document.get("waypoints_reached")
+        if isinstance(reached, (int, float)) and math.isfinite(reached):
+            facts.append(f"waypoints reached {reached:.0%}")
+        energy = run.series("energy_j")
+        if run.count and np.isfinite(energy[-1]):
+            facts.append(f"energy {energy[-1]:.3g} J")
+        if facts:
+            ax_distance.text(
+                0.98,
+                0.03,
+                ", ".join(facts),
+                transform=ax_distance.transAxes,
+                ha="right",
+                va="bottom",
+                fontsize=8,
+            )
+    for ax in (ax_error, ax_distance):
+        ax.set_xlim(0.5, max(run.count, 1) + 0.5)
+    figure.suptitle(run.title(), fontsize=11)
+    return figure
+
+
+def _trajectory_figure(
+    run: _RunView, elevation: ElevationLike | None, track_xy: np.ndarray | None, field_label: str
+) -> Any:
+    """Overhead map: planned waypoints and driven path over the field or the terrain."""
+    from matplotlib.lines import Line2D
+
+    figure = _new_figure(8.0, 6.0 * run.aspect + 1.6)
+    ax = figure.subplots()
+    if elevation is not None:
+        values = np.asarray(elevation.values, dtype=np.float64)
+        x_min, x_max, y_min, y_max = elevation.extent_m
+        half_x, half_y = elevation.dx_m / 2, elevation.dy_m / 2
+        background = ax.imshow(
+            values,
+            origin="lower",
+            extent=(x_min - half_x, x_max + half_x, y_min - half_y, y_max + half_y),
+            cmap=_cmap(ELEVATION_CMAP),
+            interpolation="bilinear",
+        )
+        figure.colorbar(background, ax=ax, label="elevation (m)", shrink=0.8)
+        # Contours make slopes readable where colour alone only shows height.
+        if np.isfinite(values).sum() > 3 and np.nanmax(values) > np.nanmin(values):
+            ax.contour(
+                np.linspace(x_min, x_max, values.shape[1]),
+                np.linspace(y_min, y_max, values.shape[0]),
+                values,
+                levels=12,
+                colors="white",
+                linewidths=0.5,
+                alpha=0.45,
+                zorder=1,
+            )
+    else:
+        background = ax.imshow(
+            run.image(run.truth),
+            origin="lower",
+            extent=run.extent,
+            cmap=_cmap(FIELD_CMAP),
+            interpolation="nearest",
+        )
+        figure.colorbar(background, ax=ax, label=f"{field_label} (truth)", shrink=0.8)
+    # Keep the view on the planning grid even when the elevation raster has a margin.
+    ax.set_xlim(run.extent[:2])
+    ax.set_ylim(run.extent[2:])
+
+    handles = []
+    if track_xy is not None and len(track_xy):
+        track = np.asarray(track_xy, dtype=np.float64).reshape(-1, 2)
+        ax.plot(track[:, 0], track[:, 1], color="black", linewidth=0.9, alpha=0.8, zorder=2)
+        handles.append(Line2D([], [], color="black", linewidth=0.9, label="pose track"))
+    if run.count:
+        # Planned underneath, wider and dashed, so the driven path on top stays readable
+        # where the two coincide (always, in grid mode).
+        ax.plot(
+            run.planned_xy[:, 0],
+            run.planned_xy[:, 1],
+            color="white",
+            linewidth=2.6,
+            linestyle=(0, (4, 2)),
+            marker="o",
+            markersize=7,
+            markerfacecolor="none",
+            markeredgecolor="white",
+            markeredgewidth=1.3,
+            zorder=3,
+        )
+        ax.plot(
+            run.driven_xy[:, 0],
+            run.driven_xy[:, 1],
+            color="tab:red",
+            linewidth=1.4,
+            marker=".",
+            markersize=6,
+            zorder=4,
+        )
+        handles += [
+            Line2D(
+                [],
+                [],
+                color="white",
+                linewidth=2.6,
+                linestyle=(0, (4, 2)),
+                marker="o",
+                markersize=7,
+                markerfacecolor="none",
+                label="planned waypoints",
+            ),
+            Line2D([], [], color="tab:red", linewidth=1.4, marker=".", label="driven (samples)"),
+        ]
+        missed = ~run.reached
+        if missed.any():
+            ax.scatter(
+                run.planned_xy[missed, 0],
+                run.planned_xy[missed, 1],
+                marker="x",
+                s=70,
+                color="black",
+                linewidths=2.2,
+                zorder=5,
+            )
+            ax.scatter(
+                run.planned_xy[missed, 0],
+                run.planned_xy[missed, 1],
+                marker="x",
+                s=70,
+                color="yellow",
+                linewidths=1.0,
+                zorder=6,
+            )
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    marker="x",
+                    color="yellow",
+                    markeredgecolor="black",
+                    linestyle="none",
+                    markersize=8,
+                    label=f"unreached waypoint ({int(missed.sum())})",
+                )
+            )
+        ax.plot(
+            *run.driven_xy[-1], marker="s", markersize=8, color="tab:red", markeredgecolor="white", zorder=6
+        )
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="s",
+                color="tab:red",
+                markeredgecolor="white",
+                linestyle="none",
+                markersize=8,
+                label="last sample",
+            )
+        )
+    start = run.start_xy if run.start_xy is not None else (run.driven_xy[0] if run.count else None)
+    if start is not None:
+        ax.plot(*start, marker="*", markersize=17, color="gold", markeredgecolor="black", zorder=7)
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="*",
+                color="gold",
+                markeredgecolor="black",
+                linestyle="none",
+                markersize=13,
+                label="start",
+            )
+        )
+    if run.true_min_xy is not None:
+        ax.plot(*run.true_min_xy, marker="P", markersize=11, color="cyan", markeredgecolor="black", zorder=7)
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="P",
+                color="cyan",
+                markeredgecolor="black",
+                linestyle="none",
+                markersize=10,
+                label="true minimum",
+            )
+        )
+    _label_map_axes(ax)
+    # Below the map, where it covers nothing; the dark frame keeps white entries legible.
+    legend = ax.legend(
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.09),
+        ncol=3,
+        fontsize=9,
+        facecolor="0.6",
+        framealpha=1.0,
+    )
+    legend.get_frame().set_edgecolor("0.3")
+    where = "terrain elevation" if elevation is not None else "science field on the grid"
+    figure.suptitle(f"{run.title()}\ntrajectory over the {where}, {run.count} samples", fontsize=11)
+    return figure

@@ -1,0 +1,286 @@
+"""Reports from a run's telemetry: read ``run.mcap`` back and rebuild its metrics.
+
+`read_run` reads a file written by `rover_sim.telemetry.McapRecorder`, finished or not: a
+run that was killed leaves a file without a summary section, cut off somewhere in a chunk,
+and it is read up to the last complete chunk (the recorder closes one after every sample).
+`metrics_from_log` recomputes the grid and physical metrics from what was read, the same
+way the episode loop does, so that for a complete run they equal ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.stream_reader import CRCValidationError
+
+from rover_sim.metrics import cumulative_path_length, min_location_error, settling_convergence
+from rover_sim.telemetry import (
+    FAULTS_TOPIC,
+    GRID_TOPIC,
+    MEAN_TOPIC,
+    METRICS_TOPIC,
+    POSE_TOPIC,
+    SUMMARY_RECORD,
+    VARIANCE_TOPIC,
+)
+
+__all__ = ["RunLog", "read_run", "metrics_from_log"]
+
+#: What the mcap reader raises on a file that stops short: EndOfFile (an McapError) where a
+#: record or chunk is cut off, struct.error where a fixed-size field (the magic, a length)
+#: is, UnicodeDecodeError where a string is cut inside a character; CRCValidationError for
+#: a damaged record. Reading stops at the first of these.
+READ_ERRORS = (McapError, CRCValidationError, struct.error, UnicodeDecodeError)
+#: Foxglove NumericType FLOAT64, the only cell type the recorder writes.
+_FLOAT64 = 8
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """What a run's telemetry holds, as far as it could be read.
+
+    Attributes:
+        path: the file.
+        metadata: metadata records, name -> {key: value} (``config``, ``versions``, and
+            ``summary`` once the run ended).
+        grid: the ``/grid`` message (planning grid, truth, true minimum, start), or None
+            if the file stops before it.
+        samples: ``/metrics`` messages, one per sample, by index.
+        faults: ``/faults`` messages, in order.
+        mean, variance: the last ``/model/mean`` and ``/model/variance`` grids as
+            (rows, cols) float64, row 0 south, NaN where the lattice has no cell; None
+            before the first fit.
+        prediction_index: the sample those grids follow, or None.
+        pose: (n, 4) pose track: log time (s), x, y, z (m).
+        message_counts: messages read per topic.
+        finished: the file ends with its footer (the writer finished it).
+        complete: finished, with the ``summary`` record: the run ran to its end.
+        samples_read: number of samples read.
+        error: why reading stopped early (the reader's error), or None.
+    """
+
+    path: Path
+    metadata: dict[str, dict[str, str]]
+    grid: dict[str, Any] | None
+    samples: list[dict[str, Any]]
+    faults: list[dict[str, Any]]
+    mean: np.ndarray | None
+    variance: np.ndarray | None
+    prediction_index: int | None
+    pose: np.ndarray
+    message_counts: dict[str, int]
+    finished: bool
+    complete: bool
+    samples_read: int
+    error: str | None
+
+    @property
+    def total_samples(self) -> int | None:
+        """Samples the run set out to take, if the grid message was read."""
+        return None if self.grid is None else int(self.grid["total_samples"])
+
+    def cell_values(self, raster: np.ndarray) -> np.ndarray:
+        """A (rows, cols) grid such as `mean` as (m,) values on the planning cells."""
+        if self.grid is None:
+            raise ValueError(f"{self.path} has no planning grid to map cells with")
+        cells = np.asarray(self.grid["cells"], dtype=np.int64).reshape(-1, 2)
+        return np.asarray(raster, dtype=np.float64)[cells[:, 0], cells[:, 1]]
+
+
+def _decode_grid(message: dict[str, Any]) -> np.ndarray:
+    """A foxglove.Grid message's first field as a (rows, cols) float64 array."""
+    field = message["fields"][0]
+    if field["type"] != _FLOAT64:
+        raise ValueError(f"grid field {field['name']!r} has type {field['type']}, expected FLOAT64")
+    raw = base64.b64decode(message["data"])
+    row_stride, cell_stride = int(message["row_stride"]), int(message["cell_stride"])
+    rows, cols = len(raw) // row_stride, int(message["column_count"])
+    cells = np.ndarray(
+        (rows, cols), dtype="<f8", buffer=raw, offset=int(field["offset"]), strides=(row_stride, cell_stride)
+    )
+    return cells.astype(np.float64)
+
+
+def _stream(path: Path, items: Callable[[NonSeekingReader], Iterable[Any]]) -> tuple[list[Any], str | None]:
+    """Everything ``items(reader)`` yields from a non-seeking reader, up to the first read error.
+
+    The non-seeking reader walks the file record by record and only yields the contents of
+    a chunk once the whole chunk has been read, so a file cut off mid-chunk gives
+    everything before that chunk, then an error: reading stops there, cleanly.
+
+    Returns:
+        the items, and the error that stopped the reading (None if the file ended properly).
+    """
+    found: list[Any] = []
+    with open(path, "rb") as stream:
+        try:
+            for item in items(NonSeekingReader(stream)):
+                found.append(item)
+        except READ_ERRORS as error:
+            return found, f"{type(error).__name__}: {error}"
+    return found, None
+
+
+def _messages(reader: NonSeekingReader) -> Iterator[tuple[str, int, bytes]]:
+    # File order: log-time order would need the whole file in memory first.
+    for _, channel, message in reader.iter_messages(log_time_order=False):
+        yield channel.topic, message.log_time, message.data
+
+
+def _summary_counts(path: Path) -> dict[str, int] | None:
+    """Message counts per topic from the summary section's statistics (finished files only)."""
+    with open(path, "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    if summary is None or summary.statistics is None:
+        return None
+    topics = {channel.id: channel.topic for channel in summary.channels.values()}
+    counts: dict[str, int] = {}
+    for channel_id, count in summary.statistics.channel_message_counts.items():
+        topic = topics.get(channel_id, f"#{channel_id}")
+        counts[topic] = counts.get(topic, 0) + count
+    return counts
+
+
+def read_run(path: str | Path) -> RunLog:
+    """Read a run's ``run.mcap``, complete or cut short, without raising on a cut-off file.
+
+    Raises:
+        OSError: the file cannot be opened.
+    """
+    path = Path(path)
+    messages, error = _stream(path, _messages)
+    records, metadata_error = _stream(path, lambda reader: reader.iter_metadata())
+    finished = error is None and metadata_error is None
+    counts: dict[str, int] = {}
+    grid = mean_message = variance_message = None
+    samples: list[dict[str, Any]] = []
+    faults: list[dict[str, Any]] = []
+    poses: list[tuple[float, float, float, float]] = []
+    for topic, log_time, data in messages:
+        counts[topic] = counts.get(topic, 0) + 1
+        # Only decode what the report uses; the scene messages are the bulk of the file.
+        if topic == METRICS_TOPIC:
+            samples.append(json.loads(data))
+        elif topic == POSE_TOPIC:
+            position = json.loads(data)["pose"]["position"]
+            poses.append((log_time / 1e9, position["x"], position["y"], position["z"]))
+        elif topic == FAULTS_TOPIC:
+            faults.append(json.loads(data))
+        elif topic == GRID_TOPIC:
+            grid = json.loads(data)
+        elif topic == MEAN_TOPIC:
+            mean_message = data
+        elif topic == VARIANCE_TOPIC:
+            variance_message = data
+    if finished:
+        # Two readers of one file: the summary section must agree with what was streamed.
+        expected = _summary_counts(path)
+        if expected is not None and expected != counts:
+            finished = False
+            error = f"summary statistics {expected} disagree with the messages read {counts}"
+    samples.sort(key=lambda s: s["index"])
+    metadata = {record.name: dict(record.metadata) for record in records}
+    mean = None if mean_message is None else _decode_grid(json.loads(mean_message))
+    variance = None if variance_message is None else _decode_grid(json.loads(variance_message))
+    fitted = [s["index"] for s in samples if s["rms"] is not None]
+    return RunLog(
+        path=path,
+        metadata=metadata,
+        grid=grid,
+        samples=samples,
+        faults=faults,
+        mean=mean,
+        variance=variance,
+        prediction_index=fitted[-1] if fitted and mean is not None else None,
+        pose=np.array(poses, dtype=np.float64).reshape(-1, 4),
+        message_counts=counts,
+        finished=finished,
+        complete=finished and SUMMARY_RECORD in metadata,
+        samples_read=len(samples),
+        error=error or metadata_error,
+    )
+
+
+def _sample_entry(message: dict[str, Any]) -> dict[str, Any]:
+    """A ``/metrics`` message as the ``samples`` entry of ``metrics.json``."""
+    entry = {key: message[key] for key in ("index", "planned_xy", "xy", "cell", "value", "truth", "reached")}
+    if message["rejected_waypoint"] is not None:
+        entry["rejected_waypoint"] = message["rejected_waypoint"]
+    if message["leg"] is not None:
+        entry["leg"] = message["leg"]
+    return entry
+
+
+def metrics_from_log(log: RunLog) -> dict[str, Any]:
+    """The run's metrics rebuilt from its telemetry, keyed as in ``metrics.json``.
+
+    Holds the per-sample lists (``samples``, ``rms``, ``mean_variance``,
+    ``grid_distance_m``, ``grid_distance_3d_m``), ``convergence``, ``rejected_waypoints``,
+    the grid's description (``terrain``, ``metres_per_unit``, ``grid_spacing_m``,
+    ``grid_shape``, ``grid_cells``, ``start_xy``, ``true_min_xy``),
+    ``min_location_error_m`` (from the last mean grid), and in physics mode the physical
+    metrics. For a complete log each equals ``metrics.json``; for a cut-off log they
+    describe the run up to where it was cut (convergence of the curve so far).
+    """
+    samples = log.samples
+    rms = [s["rms"] for s in samples]
+    visited = np.array([s["xy"] for s in samples], dtype=np.float64).reshape(-1, 2)
+    heights = np.array([np.nan if s["height_m"] is None else s["height_m"] for s in samples])
+    grid_distance = cumulative_path_length(visited).tolist()
+    grid_distance_3d = cumulative_path_length(np.column_stack([visited, heights])).tolist()
+    # Convergence exactly as the loop computes it: over the fitted part of the curve.
+    fitted = [e for e in rms if e is not None]
+    settled = settling_convergence(fitted)
+    index = None if settled.index is None else len(rms) - len(fitted) + settled.index
+    document: dict[str, Any] = {}
+    if log.grid is not None:
+        grid = log.grid
+        document.update(
+            terrain=grid["terrain"],
+            metres_per_unit=grid["metres_per_unit"],
+            grid_spacing_m=grid["spacing_m"],
+            grid_shape=list(grid["shape"]),
+            grid_cells=len(grid["cells"]),
+            start_xy=grid["start_xy"],
+            true_min_xy=grid["true_min_xy"],
+        )
+    document.update(
+        samples=[_sample_entry(s) for s in samples],
+        rms=rms,
+        mean_variance=[s["mean_variance"] for s in samples],
+        grid_distance_m=grid_distance,
+        grid_distance_3d_m=grid_distance_3d,
+        convergence={
+            "converged": settled.converged,
+            "index": index,
+            "rms": settled.rms,
+            "grid_distance_m": None if index is None else grid_distance[index],
+            "grid_distance_3d_m": None if index is None else grid_distance_3d[index],
+        },
+        min_location_error_m=None
+        if log.mean is None or log.grid is None
+        else min_location_error(
+            np.asarray(log.grid["xy"], dtype=np.float64),
+            log.cell_values(log.mean),
+            np.asarray(log.grid["true_min_xy"], dtype=np.float64),
+        ),
+        rejected_waypoints=sum(s["rejected_waypoint"] is not None for s in samples),
+    )
+    legs = [s["leg"] for s in samples]
+    if legs and all(leg is not None for leg in legs):
+        # Imported here: physics brings in MuJoCo, which grid-mode reports do not need.
+        from rover_sim.physics import physical_metrics
+
+        physical = physical_metrics(legs, index)
+        document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
+        document.update(physical)
+    return document

@@ -1,0 +1,1102 @@
+"""Telemetry: a run recorded as an MCAP file that Foxglove opens without set-up.
+
+`McapRecorder` is an episode callback and a physics observer. It writes ``run.mcap`` while
+the run goes: the rover's pose and the world -> rover transform, a 3D scene per sample
+(driven trajectory, planned waypoints, samples coloured by value, the planning grid), the
+model's mean and variance on the planning grid after each fit, per-sample metrics, faults,
+and camera images handed to it by a renderer. Messages are JSON with JSON Schemas: the
+well-known Foxglove schemas for what Foxglove draws, and ``rover_sim.*`` schemas for the
+rest. `rover_sim.report.read_run` reads the file back, also when the run was killed.
+
+Log times are simulated time in nanoseconds: MuJoCo's clock in physics mode, the sample
+index in seconds in grid mode (which has no clock). They never decrease on any channel.
+
+Durability: after every sample the writer closes its chunk and flushes the file to the
+operating system, so a run killed at any moment (even by SIGKILL) leaves a file that reads
+up to its last completed sample. The file is not fsynced: that guards against a crash of
+the machine, not of the process, and costs a disk round trip per sample.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
+
+import numpy as np
+from mcap.exceptions import UnsupportedCompressionError
+from mcap.writer import CompressionType, Writer
+
+from rover_sim.episode import EpisodeCallback, EpisodeResult, Sample
+from strategies.base import Grid
+from terrains.base import Terrain
+
+if TYPE_CHECKING:  # the scene module imports MuJoCo, which grid-mode recording does not need
+    from rover_sim.scene import Scene
+
+__all__ = [
+    "CAMERA_TOPIC_PREFIX",
+    "FAULTS_TOPIC",
+    "GRID_TOPIC",
+    "IMAGE_FORMATS",
+    "Lattice",
+    "McapRecorder",
+    "MEAN_TOPIC",
+    "METRICS_TOPIC",
+    "POSE_TOPIC",
+    "ROVER_FRAME",
+    "SCENE_TOPIC",
+    "SCHEMAS",
+    "SUMMARY_RECORD",
+    "TF_TOPIC",
+    "TOPIC_SCHEMAS",
+    "VARIANCE_TOPIC",
+    "WORLD_FRAME",
+    "ns_from_s",
+]
+
+WORLD_FRAME = "world"
+ROVER_FRAME = "rover"
+
+POSE_TOPIC = "/rover/pose"
+TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
+MEAN_TOPIC = "/model/mean"
+VARIANCE_TOPIC = "/model/variance"
+METRICS_TOPIC = "/metrics"
+FAULTS_TOPIC = "/faults"
+GRID_TOPIC = "/grid"
+CAMERA_TOPIC_PREFIX = "/camera/"
+
+#: Image formats Foxglove's CompressedImage accepts.
+IMAGE_FORMATS = ("jpeg", "png", "webp", "avif")
+#: Name of the metadata record written when the run ends.
+SUMMARY_RECORD = "summary"
+
+_CAMERA_NAME = re.compile(r"^[A-Za-z0-9_\-]+$")
+#: Foxglove NumericType FLOAT64.
+_FLOAT64 = 8
+#: LinePrimitive type LINE_STRIP.
+_LINE_STRIP = 0
+
+# -- JSON Schemas ---------------------------------------------------------------------------
+#
+# The foxglove.* schemas follow Foxglove's published message definitions (field names,
+# types, enums). Each also lists every field as ``required``: this writer always sends
+# every field, and a reader may rely on that.
+
+
+def _object(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": properties,
+        "required": list(properties),
+    }
+
+
+def _number(description: str) -> dict[str, Any]:
+    return {"type": "number", "description": description}
+
+
+def _integer(description: str, minimum: int | None = 0) -> dict[str, Any]:
+    schema: dict[str, Any] = {"type": "integer", "description": description}
+    if minimum is not None:
+        schema["minimum"] = minimum
+    return schema
+
+
+def _string(description: str) -> dict[str, Any]:
+    return {"type": "string", "description": description}
+
+
+def _boolean(description: str) -> dict[str, Any]:
+    return {"type": "boolean", "description": description}
+
+
+def _bytes(description: str) -> dict[str, Any]:
+    return {"type": "string", "contentEncoding": "base64", "description": description}
+
+
+def _array(description: str, items: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "description": description, "items": items}
+
+
+def _enum(description: str, names: dict[str, int]) -> dict[str, Any]:
+    return {
+        "type": "integer",
+        "description": description,
+        "oneOf": [{"title": name, "const": value} for name, value in names.items()],
+    }
+
+
+_TIME = _object(
+    "time",
+    "Timestamp",
+    {
+        "sec": _integer("Seconds"),
+        "nsec": {**_integer("Nanoseconds"), "maximum": 999_999_999},
+    },
+)
+_DURATION = _object(
+    "duration",
+    "Duration",
+    {
+        "sec": _integer("Seconds", minimum=None),
+        "nsec": {**_integer("Nanoseconds"), "maximum": 999_999_999},
+    },
+)
+_VECTOR2 = _object(
+    "foxglove.Vector2", "A vector in 2D space", {"x": _number("x coordinate"), "y": _number("y coordinate")}
+)
+_VECTOR3 = _object(
+    "foxglove.Vector3",
+    "A vector in 3D space that represents a direction only",
+    {
+        "x": _number("x coordinate length"),
+        "y": _number("y coordinate length"),
+        "z": _number("z coordinate length"),
+    },
+)
+_POINT3 = _object(
+    "foxglove.Point3",
+    "A point representing a position in 3D space",
+    {
+        "x": _number("x coordinate position"),
+        "y": _number("y coordinate position"),
+        "z": _number("z coordinate position"),
+    },
+)
+_QUATERNION = _object(
+    "foxglove.Quaternion",
+    "A quaternion representing a rotation in 3D space",
+    {"x": _number("x value"), "y": _number("y value"), "z": _number("z value"), "w": _number("w value")},
+)
+_POSE = _object(
+    "foxglove.Pose",
+    "A position and orientation for an object or reference frame in 3D space",
+    {
+        "position": {**_VECTOR3, "description": "Point denoting position in 3D space"},
+        "orientation": {**_QUATERNION, "description": "Quaternion denoting orientation in 3D space"},
+    },
+)
+_COLOR = _object(
+    "foxglove.Color",
+    "A color in RGBA format",
+    {
+        "r": _number("Red value between 0 and 1"),
+        "g": _number("Green value between 0 and 1"),
+        "b": _number("Blue value between 0 and 1"),
+        "a": _number("Alpha value between 0 and 1"),
+    },
+)
+_KEY_VALUE = _object(
+    "foxglove.KeyValuePair",
+    "A key with its associated value",
+    {"key": _string("Key"), "value": _string("Value")},
+)
+
+_POSE_IN_FRAME = _object(
+    "foxglove.PoseInFrame",
+    "A timestamped pose for an object or reference frame in 3D space",
+    {
+        "timestamp": _TIME,
+        "frame_id": _string("Frame of reference for pose position and orientation"),
+        "pose": _POSE,
+    },
+)
+_FRAME_TRANSFORM = _object(
+    "foxglove.FrameTransform",
+    "A transform between two reference frames in 3D space",
+    {
+        "timestamp": _TIME,
+        "parent_frame_id": _string("Name of the parent frame"),
+        "child_frame_id": _string("Name of the child frame"),
+        "translation": _VECTOR3,
+        "rotation": _QUATERNION,
+    },
+)
+_FRAME_TRANSFORMS = _object(
+    "foxglove.FrameTransforms",
+    "An array of FrameTransform messages",
+    {"transforms": _array("Array of transforms", _FRAME_TRANSFORM)},
+)
+
+_ARROW = _object(
+    "foxglove.ArrowPrimitive",
+    "A primitive representing an arrow",
+    {
+        "pose": _POSE,
+        "shaft_length": _number("Length of the arrow shaft"),
+        "shaft_diameter": _number("Diameter of the arrow shaft"),
+        "head_length": _number("Length of the arrow head"),
+        "head_diameter": _number("Diameter of the arrow head"),
+        "color": _COLOR,
+    },
+)
+_CUBE = _object(
+    "foxglove.CubePrimitive",
+    "A primitive representing a cube or rectangular prism",
+    {"pose": _POSE, "size": _VECTOR3, "color": _COLOR},
+)
+_SPHERE = _object(
+    "foxglove.SpherePrimitive",
+    "A primitive representing a sphere or ellipsoid",
+    {"pose": _POSE, "size": _VECTOR3, "color": _COLOR},
+)
+_CYLINDER = _object(
+    "foxglove.CylinderPrimitive",
+    "A primitive representing a cylinder, elliptic cylinder, or truncated cone",
+    {
+        "pose": _POSE,
+        "size": _VECTOR3,
+        "bottom_scale": _number("0-1, ratio of the diameter of the cylinder's bottom face"),
+        "top_scale": _number("0-1, ratio of the diameter of the cylinder's top face"),
+        "color": _COLOR,
+    },
+)
+_LINE = _object(
+    "foxglove.LinePrimitive",
+    "A primitive representing a series of points connected by lines",
+    {
+        "type": _enum(
+            "Drawing primitive to use for lines", {"LINE_STRIP": 0, "LINE_LOOP": 1, "LINE_LIST": 2}
+        ),
+        "pose": _POSE,
+        "thickness": _number("Line thickness"),
+        "scale_invariant": _boolean("Whether thickness is in pixels (true) or scene units (false)"),
+        "points": _array("Points along the line", _POINT3),
+        "color": _COLOR,
+        "colors": _array("Per-point colors (optional; empty to use color)", _COLOR),
+        "indices": _array("Indices into points (optional; empty to use all points)", _integer("Index")),
+    },
+)
+_TRIANGLES = _object(
+    "foxglove.TriangleListPrimitive",
+    "A primitive representing a set of triangles or a surface tiled by triangles",
+    {
+        "pose": _POSE,
+        "points": _array("Vertices to use for triangles, interpreted as a list of triples", _POINT3),
+        "color": _COLOR,
+        "colors": _array("Per-vertex colors (optional)", _COLOR),
+        "indices": _array("Indices into points (optional)", _integer("Index")),
+    },
+)
+_TEXT = _object(
+    "foxglove.TextPrimitive",
+    "A primitive representing a text label",
+    {
+        "pose": _POSE,
+        "billboard": _boolean("Whether the text should respect pose.orientation (false) or face the camera"),
+        "font_size": _number("Font size (height of one line of text)"),
+        "scale_invariant": _boolean("Whether font_size is in pixels (true) or scene units (false)"),
+        "color": _COLOR,
+        "text": _string("Text"),
+    },
+)
+_MODEL = _object(
+    "foxglove.ModelPrimitive",
+    "A primitive representing a 3D model file loaded from an external URL or embedded data",
+    {
+        "pose": _POSE,
+        "scale": _VECTOR3,
+        "color": _COLOR,
+        "override_color": _boolean("Whether to use the color field to override all colors in the model"),
+        "url": _string("URL pointing to model file"),
+        "media_type": _string("Media type of embedded model (e.g. model/gltf-binary)"),
+        "data": _bytes("Embedded model"),
+    },
+)
+_ENTITY = _object(
+    "foxglove.SceneEntity",
+    "A visual element in a 3D scene. An entity may be composed of multiple primitives which all share the same frame of reference.",
+    {
+        "timestamp": _TIME,
+        "frame_id": _string("Frame of reference"),
+        "id": _string("Identifier for the entity; replaces an entity with the same id and frame_id"),
+        "lifetime": {
+            **_DURATION,
+            "description": "Length of time (relative to timestamp) after which the entity is deleted; zero means never",
+        },
+        "frame_locked": _boolean("Whether the entity moves with its frame_id"),
+        "metadata": _array("Additional user-provided metadata", _KEY_VALUE),
+        "arrows": _array("Arrow primitives", _ARROW),
+        "cubes": _array("Cube primitives", _CUBE),
+        "spheres": _array("Sphere primitives", _SPHERE),
+        "cylinders": _array("Cylinder primitives", _CYLINDER),
+        "lines": _array("Line primitives", _LINE),
+        "triangles": _array("Triangle list primitives", _TRIANGLES),
+        "texts": _array("Text primitives", _TEXT),
+        "models": _array("Model primitives", _MODEL),
+    },
+)
+_DELETION = _object(
+    "foxglove.SceneEntityDeletion",
+    "Command to remove previously published entities",
+    {
+        "timestamp": _TIME,
+        "type": _enum("Type of deletion action to perform", {"MATCHING_ID": 0, "ALL": 1}),
+        "id": _string("Identifier which must match if type is MATCHING_ID"),
+    },
+)
+_SCENE_UPDATE = _object(
+    "foxglove.SceneUpdate",
+    "An update to the entities displayed in a 3D scene",
+    {
+        "deletions": _array("Scene entities to delete", _DELETION),
+        "entities": _array("Scene entities to add or replace", _ENTITY),
+    },
+)
+_COMPRESSED_IMAGE = _object(
+    "foxglove.CompressedImage",
+    "A compressed image",
+    {
+        "timestamp": _TIME,
+        "frame_id": _string("Frame of reference for the image"),
+        "data": _bytes("Compressed image data"),
+        "format": _string("Image format: jpeg, png, webp or avif"),
+    },
+)
+_PACKED_FIELD = _object(
+    "foxglove.PackedElementField",
+    "A field present within each element in a byte array of packed elements",
+    {
+        "name": _string("Name of the field"),
+        "offset": _integer("Byte offset from start of data buffer"),
+        "type": _enum(
+            "Type of data in the field. Integers are stored using little-endian byte order.",
+            {
+                "UNKNOWN": 0,
+                "UINT8": 1,
+                "INT8": 2,
+                "UINT16": 3,
+                "INT16": 4,
+                "UINT32": 5,
+                "INT32": 6,
+                "FLOAT32": 7,
+                "FLOAT64": 8,
+            },
+        ),
+    },
+)
+_GRID = _object(
+    "foxglove.Grid",
+    "A 2D grid of data",
+    {
+        "timestamp": _TIME,
+        "frame_id": _string("Frame of reference"),
+        "pose": {
+            **_POSE,
+            "description": "Origin of grid's corner relative to frame of reference; grid is positioned in the x-y plane relative to this origin",
+        },
+        "column_count": _integer("Number of grid columns"),
+        "cell_size": {
+            **_VECTOR2,
+            "description": "Size of single grid cell along x and y axes, relative to pose",
+        },
+        "row_stride": _integer("Number of bytes between rows in data"),
+        "cell_stride": _integer("Number of bytes between cells within a row in data"),
+        "fields": _array("Fields in data", _PACKED_FIELD),
+        "data": _bytes("Grid cell data, interpreted using fields, in row-major (y-major) order"),
+    },
+)
+
+
+def _nullable(schema: dict[str, Any]) -> dict[str, Any]:
+    return {**schema, "type": [schema["type"], "null"]}
+
+
+_XY = {
+    "type": "array",
+    "description": "(x, y) metres, east and north of the planning grid's centre",
+    "items": {"type": "number"},
+    "minItems": 2,
+    "maxItems": 2,
+}
+_LEG = _object(
+    "rover_sim.Leg",
+    "What the physics mover recorded on the way to this sample",
+    {
+        "reached": _boolean("Whether the rover reached the waypoint without a fault"),
+        "fault": {"type": ["string", "null"], "description": "stuck, timeout, tip_over, unstable, or null"},
+        "distance_m": _number("3D path length of the chassis, m"),
+        "wheel_distance_m": _number("Wheel odometry, m"),
+        "drive_time_s": _number("Simulated time driving and coming to rest, s"),
+        "energy_j": _number("Motor energy, J"),
+        "max_tilt_deg": _number("Largest chassis tilt from vertical, degrees"),
+        "miss_m": _number("Distance from the stop to the waypoint, m"),
+    },
+)
+_SAMPLE_METRICS = _object(
+    "rover_sim.SampleMetrics",
+    "One sample and the model's scores after the fit that followed it",
+    {
+        "index": _integer("0-based sample number"),
+        "time_s": _number("Log time of the sample, s (simulated; the sample index in grid mode)"),
+        "planned_xy": {**_XY, "description": "Waypoint the strategy proposed (after validation), m"},
+        "xy": {**_XY, "description": "Where the rover measured, m"},
+        "height_m": _nullable(_number("Driving-surface height at xy, m (null off the map)")),
+        "cell": _integer("Planning cell nearest to xy"),
+        "value": _number("Measured value (truth plus noise)"),
+        "truth": _number("Noiseless value at xy"),
+        "reached": _boolean("Whether the rover reached the waypoint"),
+        "rejected_waypoint": {
+            "type": ["string", "null"],
+            "description": "The strategy's unusable proposal, if any",
+        },
+        "rms": _nullable(_number("RMS error of the mean over the grid (null before the first fit)")),
+        "mean_variance": _nullable(
+            _number("Mean predictive variance over the grid (null before the first fit)")
+        ),
+        "leg": {**_LEG, "type": ["object", "null"]},
+    },
+)
+_FAULT = _object(
+    "rover_sim.Fault",
+    "A leg that ended in a fault",
+    {
+        "index": _integer("Sample whose leg failed"),
+        "time_s": _number("Log time, s"),
+        "reason": _string("stuck, timeout, tip_over or unstable"),
+        "position": {**_XY, "description": "Where the rover stopped (and measured), m"},
+        "planned_xy": {**_XY, "description": "The waypoint it was driving to, m"},
+    },
+)
+_PLANNING_GRID = _object(
+    "rover_sim.PlanningGrid",
+    "The terrain's planning grid and truth, once at the start of the run",
+    {
+        "terrain": _string("Terrain name or source"),
+        "mode": _string("physics or grid"),
+        "total_samples": _integer("Samples the run will take"),
+        "shape": _array("(rows, cols) of the full lattice; row 0 is south", _integer("count")),
+        "spacing_m": _number("Lattice spacing, m"),
+        "origin_xy": {
+            **_XY,
+            "description": "Centre of lattice node (row 0, col 0), the south-west corner node, m",
+        },
+        "cells": _array(
+            "(row, col) of each planning cell with data", _array("(row, col)", _integer("index"))
+        ),
+        "xy": _array("Position of each planning cell, m", _XY),
+        "truth": _array("Noiseless value at each planning cell", {"type": "number"}),
+        "true_min_xy": {**_XY, "description": "Planning cell with the smallest truth, m"},
+        "start_xy": {**_XY, "description": "Start cell, m"},
+        "metres_per_unit": _number("Metres per unit of the paper's coordinates"),
+        "field_name": _string("What the science field is"),
+        "field_units": _string("Units of the science field"),
+    },
+)
+
+#: JSON Schema of every schema name used in the file.
+SCHEMAS: Mapping[str, dict[str, Any]] = {
+    schema["title"]: schema
+    for schema in (
+        _POSE_IN_FRAME,
+        _FRAME_TRANSFORMS,
+        _SCENE_UPDATE,
+        _COMPRESSED_IMAGE,
+        _GRID,
+        _SAMPLE_METRICS,
+        _FAULT,
+        _PLANNING_GRID,
+    )
+}
+#: Schema name of each fixed topic (cameras, ``/camera/<name>``, use foxglove.CompressedImage).
+TOPIC_SCHEMAS: Mapping[str, str] = {
+    POSE_TOPIC: "foxglove.PoseInFrame",
+    TF_TOPIC: "foxglove.FrameTransforms",
+    SCENE_TOPIC: "foxglove.SceneUpdate",
+    MEAN_TOPIC: "foxglove.Grid",
+    VARIANCE_TOPIC: "foxglove.Grid",
+    METRICS_TOPIC: "rover_sim.SampleMetrics",
+    FAULTS_TOPIC: "rover_sim.Fault",
+    GRID_TOPIC: "rover_sim.PlanningGrid",
+}
+
+
+# -- small value helpers ---------------------------------------------------------------------
+
+
+def ns_from_s(seconds: float) -> int:
+    """Seconds as integer nanoseconds (MCAP log time)."""
+    return int(round(seconds * 1e9))
+
+
+def _stamp(time_ns: int) -> dict[str, int]:
+    return {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON types; non-finite floats become None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _xy(a: np.ndarray) -> list[float]:
+    return [float(a[0]), float(a[1])]
+
+
+def _point(x: float, y: float, z: float) -> dict[str, float]:
+    # Millimetres are plenty for drawing and keep the scene messages small.
+    return {"x": round(float(x), 3), "y": round(float(y), 3), "z": round(float(z), 3)}
+
+
+def _pose(
+    x: float, y: float, z: float, quaternion_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+) -> dict[str, Any]:
+    w, qx, qy, qz = (float(q) for q in quaternion_wxyz)
+    return {
+        "position": {"x": float(x), "y": float(y), "z": float(z)},
+        "orientation": {"x": qx, "y": qy, "z": qz, "w": w},
+    }
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
+    return {"r": round(float(r), 4), "g": round(float(g), 4), "b": round(float(b), 4), "a": float(a)}
+
+
+def _entity(time_ns: int, entity_id: str, **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+    """A foxglove.SceneEntity in the world frame that lives until replaced."""
+    entity: dict[str, Any] = {
+        "timestamp": _stamp(time_ns),
+        "frame_id": WORLD_FRAME,
+        "id": entity_id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [],
+    }
+    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
+        entity[kind] = primitives.pop(kind, [])
+    if primitives:
+        raise TypeError(f"unknown primitive kinds {sorted(primitives)}")
+    return entity
+
+
+def _line(
+    kind: int, points: list[dict[str, float]], color: dict[str, float], pixels: float
+) -> dict[str, Any]:
+    return {
+        "type": kind,
+        "pose": _pose(0.0, 0.0, 0.0),
+        "thickness": pixels,
+        "scale_invariant": True,  # thickness in pixels reads the same at every terrain scale
+        "points": points,
+        "color": color,
+        "colors": [],
+        "indices": [],
+    }
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """Where the planning cells sit in their full (rows, cols) lattice.
+
+    Attributes:
+        shape: (rows, cols); row 0 is south, column 0 west.
+        spacing_m: node spacing, metres.
+        origin_xy_m: (2,) centre of node (row 0, col 0), metres.
+        cells: (m, 2) int (row, col) of each planning cell.
+    """
+
+    shape: tuple[int, int]
+    spacing_m: float
+    origin_xy_m: np.ndarray
+    cells: np.ndarray
+
+    @classmethod
+    def of(cls, grid: Grid) -> Lattice:
+        cells = np.asarray(grid.cells, dtype=np.int64)
+        # Any cell fixes the origin: positions are exact multiples of the spacing from it.
+        origin = np.asarray(grid.xy_m[0], dtype=np.float64) - cells[0, ::-1] * grid.spacing_m
+        rows, cols = grid.shape
+        return cls((int(rows), int(cols)), float(grid.spacing_m), origin, cells)
+
+    def to_raster(self, values: np.ndarray) -> np.ndarray:
+        """(m,) cell values as (rows, cols) float64, NaN where the lattice has no cell."""
+        raster = np.full(self.shape, np.nan)
+        raster[self.cells[:, 0], self.cells[:, 1]] = np.asarray(values, dtype=np.float64)
+        return raster
+
+    def from_raster(self, raster: np.ndarray) -> np.ndarray:
+        """(rows, cols) raster back to (m,) cell values."""
+        return np.asarray(raster, dtype=np.float64)[self.cells[:, 0], self.cells[:, 1]]
+
+
+def _open_writer(stream: IO[bytes]) -> tuple[Writer, str]:
+    """A chunked writer with the best compression this mcap install supports.
+
+    mcap >= 1.6 has ``Writer.flush()``, which closes the open chunk and flushes the stream:
+    what a killed run needs. Older releases have no public way to close a chunk early, so
+    there the file is written unchunked (every record goes straight to the stream), which
+    is just as durable and merely larger.
+    """
+    chunked = callable(getattr(Writer, "flush", None))
+    for compression, name in ((CompressionType.ZSTD, "zstd"), (CompressionType.LZ4, "lz4")):
+        try:
+            return Writer(stream, compression=compression, use_chunking=chunked), name if chunked else ""
+        except UnsupportedCompressionError:
+            continue
+    return Writer(stream, compression=CompressionType.NONE, use_chunking=chunked), ""
+
+
+class McapRecorder(EpisodeCallback):
+    """Records one run to an MCAP file as it goes; an episode callback and a physics observer.
+
+    Pass it to `rover_sim.episode.run_episode` as a callback and, in physics mode, to
+    `rover_sim.physics.PhysicsMover` as an observer too (without that it records the run
+    as grid mode: no poses between samples, log time = sample index). The loop may also
+    call `on_prediction` after each fit; without it the file has no model grids. The
+    recorder only reads what it is given and never changes the run.
+
+    Args:
+        path: the ``.mcap`` file to create (replaced if it exists).
+        metadata: MCAP metadata records to write first, name -> {key: value} (e.g.
+            ``"config"``, ``"versions"``); keys and values must be strings. ``"summary"``
+            is written by the recorder when the run ends.
+        pose_rate_hz: rate of ``/rover/pose`` and ``/tf`` in simulated time (physics mode;
+            at most the physics observer's rate, 20 Hz by default).
+
+    Attributes:
+        path: the file.
+        compression: chunk compression used ("zstd", "lz4" or "" for none).
+    """
+
+    def __init__(
+        self, path: str | Path, *, metadata: Mapping[str, Mapping[str, str]], pose_rate_hz: float = 10.0
+    ) -> None:
+        if not (isinstance(pose_rate_hz, (int, float)) and math.isfinite(pose_rate_hz) and pose_rate_hz > 0):
+            raise ValueError(f"pose_rate_hz must be a positive number, got {pose_rate_hz!r}")
+        records: dict[str, dict[str, str]] = {}
+        for name, record in metadata.items():
+            if name == SUMMARY_RECORD:
+                raise ValueError(f"metadata record {SUMMARY_RECORD!r} is written by the recorder")
+            if not all(isinstance(k, str) and isinstance(v, str) for k, v in record.items()):
+                raise TypeError(f"metadata record {name!r} must map strings to strings")
+            records[str(name)] = dict(record)
+        self.path = Path(path)
+        self._period_s = 1.0 / float(pose_rate_hz)
+        # The recorder owns the stream (the mcap Writer never closes a stream it was given).
+        self._stream: IO[bytes] = open(self.path, "wb")
+        self._writer, self.compression = _open_writer(self._stream)
+        self._writer.start()
+        for name, record in records.items():
+            self._writer.add_metadata(name, record)
+        self._schema_ids: dict[str, int] = {}
+        self._channel_ids: dict[str, int] = {}
+        self._last_ns: dict[str, int] = {}
+        for topic, schema in TOPIC_SCHEMAS.items():
+            self._channel(topic, schema)
+        self._flush()
+
+        self._closed = False
+        self._started = False
+        self._physics = False
+        self._now_ns = 0
+        self._next_pose_s = 0.0
+        self._last_prediction: int | None = None
+        self._trajectory: list[dict[str, float]] = []
+        self._trajectory_step_m = 0.0
+        self._last_xy: np.ndarray | None = None
+        self._yaw = 0.0
+        self._waypoints: list[dict[str, Any]] = []
+        self._spheres: list[dict[str, Any]] = []
+        self._faults = 0
+        # Set in on_start.
+        self._terrain: Terrain
+        self._lattice: Lattice
+        self._lift_m: float
+        self._grid_top_m: float
+        self._value_range: tuple[float, float]
+        self._grid_entity: dict[str, Any]
+
+    # -- properties for collaborators ------------------------------------------------------
+
+    @property
+    def now_s(self) -> float:
+        """Current log time, seconds: the renderer stamps its images with it."""
+        return self._now_ns / 1e9
+
+    @property
+    def last_prediction_index(self) -> int | None:
+        """Sample index of the last `on_prediction`, or None before the first."""
+        return self._last_prediction
+
+    # -- physics observer ------------------------------------------------------------------
+
+    def on_physics_reset(self, scene: Scene) -> None:
+        """The rover is placed at the start: from here on, log time is MuJoCo's clock."""
+        if self._started:
+            raise RuntimeError("a McapRecorder records one run; make a new one for the next")
+        self._physics = True
+        self._trajectory_step_m = scene.terrain.grid_spacing_m / 10
+        self._physics_tick(scene, force_pose=True)
+
+    def on_physics_step(self, scene: Scene, target_xy_m: np.ndarray) -> None:
+        """Every control period: extend the trajectory, and publish the pose at the pose rate."""
+        self._physics_tick(scene, force_pose=False)
+
+    def _physics_tick(self, scene: Scene, *, force_pose: bool) -> None:
+        data = scene.data
+        t = float(data.time)
+        self._now_ns = max(self._now_ns, ns_from_s(t))
+        position = np.array(data.qpos[0:3], dtype=np.float64)
+        w, x, y, z = (float(q) for q in data.qpos[3:7])
+        if not (np.all(np.isfinite(position)) and math.isfinite(w + x + y + z)):
+            return  # a blown-up state (the mover calls it unstable and recovers): nothing to draw
+        self._extend_trajectory(position)
+        # A small tolerance: MuJoCo's clock accumulates the step, so 0.1 s reads 0.0999...
+        if force_pose or t >= self._next_pose_s - 1e-6 * self._period_s:
+            self._publish_pose(self._now_ns, position, (w, x, y, z))
+            # One period after this pose, not the next multiple of the period: poses are never
+            # closer than a period, even after a stretch without observer calls.
+            self._next_pose_s = t + self._period_s
+
+    def _extend_trajectory(self, position: np.ndarray, *, always: bool = False) -> None:
+        point = _point(*position)
+        if self._trajectory and not always:
+            last = self._trajectory[-1]
+            if math.dist((last["x"], last["y"], last["z"]), (point["x"], point["y"], point["z"])) < (
+                self._trajectory_step_m
+            ):
+                return
+        self._trajectory.append(point)
+
+    def _publish_pose(
+        self, time_ns: int, position: np.ndarray, quaternion_wxyz: tuple[float, float, float, float]
+    ) -> None:
+        pose = _pose(*position, quaternion_wxyz)
+        self._write(
+            POSE_TOPIC, time_ns, {"timestamp": _stamp(time_ns), "frame_id": WORLD_FRAME, "pose": pose}
+        )
+        transform = {
+            "timestamp": _stamp(time_ns),
+            "parent_frame_id": WORLD_FRAME,
+            "child_frame_id": ROVER_FRAME,
+            "translation": pose["position"],
+            "rotation": pose["orientation"],
+        }
+        self._write(TF_TOPIC, time_ns, {"transforms": [transform]})
+
+    # -- episode callback ------------------------------------------------------------------
+
+    def on_start(self, terrain: Terrain, grid: Grid, start_xy_m: np.ndarray, total: int) -> None:
+        """Write the planning grid and truth (``/grid``), which the report needs to rebuild metrics."""
+        if self._started:
+            raise RuntimeError("a McapRecorder records one run; make a new one for the next")
+        self._started = True
+        self._terrain = terrain
+        self._lattice = Lattice.of(grid)
+        spacing = float(grid.spacing_m)
+        # Markers float a little above the ground so the heightfield does not hide them.
+        self._lift_m = 0.05 * spacing
+        if not self._physics:
+            self._trajectory_step_m = spacing / 10
+        truth = np.asarray(terrain.truth, dtype=np.float64)
+        self._value_range = (float(np.min(truth)), float(np.max(truth)))
+        heights = terrain.height_at(np.asarray(grid.xy_m, dtype=np.float64))
+        self._grid_top_m = float(np.nanmax(heights)) if np.isfinite(heights).any() else 0.0
+        self._write(
+            GRID_TOPIC,
+            self._now_ns,
+            {
+                "terrain": str(terrain.name),
+                "mode": "physics" if self._physics else "grid",
+                "total_samples": int(total),
+                "shape": list(self._lattice.shape),
+                "spacing_m": spacing,
+                "origin_xy": _xy(self._lattice.origin_xy_m),
+                "cells": self._lattice.cells.tolist(),
+                "xy": np.asarray(grid.xy_m, dtype=np.float64).tolist(),
+                "truth": truth.tolist(),
+                "true_min_xy": _xy(terrain.true_min_xy_m),
+                "start_xy": _xy(start_xy_m),
+                "metres_per_unit": float(terrain.metres_per_unit),
+                "field_name": str(terrain.field_name),
+                "field_units": str(terrain.field_units),
+            },
+        )
+        self._grid_entity = self._planning_grid_entity(terrain, grid)
+        if not self._physics:
+            self._last_xy = np.asarray(start_xy_m, dtype=np.float64).copy()
+            start_ground = self._ground(self._last_xy)
+            base = 0.0 if start_ground is None else start_ground
+            self._extend_trajectory(np.append(self._last_xy, base + self._lift_m), always=True)
+        self._flush()
+
+    def on_prediction(self, index: int, mean: np.ndarray, variance: np.ndarray) -> None:
+        """After the fit that follows sample ``index``: mean and variance (m,) on the grid."""
+        time_ns = self._sample_time_ns(index)
+        for topic, name, values in ((MEAN_TOPIC, "mean", mean), (VARIANCE_TOPIC, "variance", variance)):
+            self._write(topic, time_ns, self._grid_message(time_ns, name, values))
+        self._last_prediction = int(index)
+
+    def on_sample(self, sample: Sample, rms: float | None, mean_variance: float | None) -> None:
+        """Log the sample, its fault if any, the pose (grid mode) and the scene; then flush."""
+        time_ns = self._sample_time_ns(sample.index)
+        xy = np.asarray(sample.xy_m, dtype=np.float64)
+        planned = np.asarray(sample.planned_xy_m, dtype=np.float64)
+        ground = self._ground(xy)
+        base = 0.0 if ground is None else ground  # for drawing only
+        if not self._physics:
+            # No chassis to read: stand on the ground, facing the way the rover came.
+            travel = xy - self._last_xy
+            if np.hypot(*travel) > 0:
+                self._yaw = math.atan2(travel[1], travel[0])
+            self._last_xy = xy.copy()
+            half = self._yaw / 2
+            self._publish_pose(time_ns, np.append(xy, base), (math.cos(half), 0.0, 0.0, math.sin(half)))
+            self._extend_trajectory(np.append(xy, base + self._lift_m), always=True)
+        else:
+            # End the drawn path exactly where the rover stopped.
+            self._extend_trajectory(np.append(xy, self._trajectory[-1]["z"]), always=True)
+        leg = None if sample.leg is None else _jsonable(sample.leg)
+        self._write(
+            METRICS_TOPIC,
+            time_ns,
+            {
+                "index": int(sample.index),
+                "time_s": time_ns / 1e9,
+                "planned_xy": _xy(planned),
+                "xy": _xy(xy),
+                "height_m": ground,
+                "cell": int(sample.cell),
+                "value": float(sample.value),
+                "truth": float(sample.truth),
+                "reached": bool(sample.reached),
+                "rejected_waypoint": sample.rejected_waypoint,
+                "rms": rms,
+                "mean_variance": mean_variance,
+                "leg": leg,
+            },
+        )
+        if leg is not None and leg.get("fault"):
+            self._faults += 1
+            self._write(
+                FAULTS_TOPIC,
+                time_ns,
+                {
+                    "index": int(sample.index),
+                    "time_s": time_ns / 1e9,
+                    "reason": str(leg["fault"]),
+                    "position": _xy(xy),
+                    "planned_xy": _xy(planned),
+                },
+            )
+        self._add_markers(sample, xy, planned, base)
+        self._write(SCENE_TOPIC, time_ns, self._scene_update(time_ns))
+        self._flush()
+
+    def on_end(self, result: EpisodeResult) -> None:
+        """Write the ``summary`` metadata record and finish the file (summary section, footer)."""
+        if self._closed:
+            raise RuntimeError(f"{self.path} is already finished")
+        convergence = result.convergence
+        final_rms = next((e for e in reversed(result.rms) if e is not None), None)
+        summary = {
+            "status": "complete",
+            "mode": "physics" if self._physics else "grid",
+            "samples": str(len(result.samples)),
+            "faults": str(self._faults),
+            "final_rms": "" if final_rms is None else repr(float(final_rms)),
+            "converged": str(bool(convergence.converged)).lower(),
+            "convergence_index": ""
+            if result.convergence_sample_index is None
+            else str(result.convergence_sample_index),
+            "min_location_error_m": ""
+            if result.min_location_error_m is None
+            else repr(float(result.min_location_error_m)),
+            "log_end_s": repr(self.now_s),
+            "wall_seconds": f"{result.wall_seconds:.3f}",
+        }
+        self._writer.add_metadata(SUMMARY_RECORD, summary)
+        self.close()
+
+    # -- other producers -------------------------------------------------------------------
+
+    def add_image(self, camera: str, time_s: float, data: bytes, format: str) -> None:
+        """Log a compressed image on ``/camera/<camera>``.
+
+        Args:
+            camera: camera name (letters, digits, ``_`` and ``-``); also the image's frame_id.
+            time_s: log time, simulated seconds (see `now_s`); must not go backwards per camera.
+            data: the encoded image.
+            format: one of `IMAGE_FORMATS`.
+        """
+        if not _CAMERA_NAME.match(camera):
+            raise ValueError(f"camera name must be letters, digits, '_' or '-', got {camera!r}")
+        if format not in IMAGE_FORMATS:
+            raise ValueError(f"image format must be one of {', '.join(IMAGE_FORMATS)}, got {format!r}")
+        if not (math.isfinite(time_s) and time_s >= 0):
+            raise ValueError(f"time_s must be a finite number >= 0, got {time_s!r}")
+        topic = CAMERA_TOPIC_PREFIX + camera
+        self._channel(topic, "foxglove.CompressedImage")
+        time_ns = ns_from_s(time_s)
+        self._write(
+            topic,
+            time_ns,
+            {
+                "timestamp": _stamp(time_ns),
+                "frame_id": camera,
+                "data": base64.b64encode(bytes(data)).decode("ascii"),
+                "format": format,
+            },
+        )
+
+    def close(self) -> None:
+        """Finish the file and close it; idempotent. Without `on_end` there is no summary record."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _channel(self, topic: str, schema_name: str) -> int:
+        if topic in self._channel_ids:
+            return self._channel_ids[topic]
+        if schema_name not in self._schema_ids:
+            text = json.dumps(SCHEMAS[schema_name], separators=(",", ":")).encode()
+            self._schema_ids[schema_name] = self._writer.register_schema(schema_name, "jsonschema", text)
+        self._channel_ids[topic] = self._writer.register_channel(topic, "json", self._schema_ids[schema_name])
+        return self._channel_ids[topic]
+
+    def _write(self, topic: str, time_ns: int, message: dict[str, Any]) -> None:
+        if self._closed:
+            raise RuntimeError(f"{self.path} is already finished")
+        if time_ns < self._last_ns.get(topic, 0):
+            raise ValueError(
+                f"log time on {topic} went backwards: {time_ns} ns after {self._last_ns[topic]} ns"
+            )
+        self._last_ns[topic] = time_ns
+        # Strict JSON (no NaN) for every reader; a non-finite number is written as null.
+        data = json.dumps(_jsonable(message), separators=(",", ":"), allow_nan=False).encode()
+        self._writer.add_message(self._channel_ids[topic], log_time=time_ns, data=data, publish_time=time_ns)
+
+    def _flush(self) -> None:
+        """Close the open chunk and push everything to the OS, so a killed run reads back to here."""
+        if callable(getattr(self._writer, "flush", None)):
+            self._writer.flush()
+        self._stream.flush()
+
+    def _sample_time_ns(self, index: int) -> int:
+        """Physics: the clock now (the leg just ended). Grid: one second per sample."""
+        if not self._physics:
+            self._now_ns = max(self._now_ns, ns_from_s(float(index)))
+        return self._now_ns
+
+    def _ground(self, xy: np.ndarray) -> float | None:
+        height = float(self._terrain.height_at(np.asarray(xy, dtype=np.float64)))
+        return height if math.isfinite(height) else None
+
+    def _colours(self, values: np.ndarray) -> np.ndarray:
+        """(n, 3) RGB of values on the terrain texture's colour map, over the truth's range."""
+        from terrains.mesh import science_colours  # the heightfield texture's own colours
+
+        return science_colours(values, value_range=self._value_range)
+
+    def _planning_grid_entity(self, terrain: Terrain, grid: Grid) -> dict[str, Any]:
+        """The lattice as a wireframe draped over the ground: one line strip per run of
+        neighbouring cells along each row and each column (gaps where cells have no data)."""
+        lattice = self._lattice
+        heights = terrain.height_at(np.asarray(grid.xy_m, dtype=np.float64))
+        points = [
+            _point(x, y, (0.0 if not math.isfinite(h) else h) + self._lift_m)
+            for (x, y), h in zip(np.asarray(grid.xy_m), heights, strict=True)
+        ]
+        which = np.full(lattice.shape, -1)
+        which[lattice.cells[:, 0], lattice.cells[:, 1]] = np.arange(len(lattice.cells))
+        colour = _color(0.8, 0.8, 0.8, 0.5)
+        lines = []
+        for line in [*which, *which.T]:
+            # Split the row (or column) where a cell is missing.
+            for run in np.split(line, np.flatnonzero(line < 0)):
+                run = run[run >= 0]
+                if len(run) >= 2:
+                    lines.append(_line(_LINE_STRIP, [points[i] for i in run], colour, 1.0))
+        return _entity(self._now_ns, "planning_grid", lines=lines)
+
+    def _add_markers(self, sample: Sample, xy: np.ndarray, planned: np.ndarray, base: float) -> None:
+        spacing = self._lattice.spacing_m
+        planned_ground = self._ground(planned)
+        planned_base = base if planned_ground is None else planned_ground
+        waypoint_colour = _color(0.9, 0.9, 0.9) if sample.reached else _color(0.9, 0.15, 0.1)
+        size = 0.15 * spacing
+        self._waypoints.append(
+            {
+                "pose": _pose(planned[0], planned[1], planned_base + self._lift_m),
+                "size": {"x": size, "y": size, "z": size},
+                "color": waypoint_colour,
+            }
+        )
+        rgb = self._colours(np.array([sample.value]))[0]
+        diameter = 0.3 * spacing
+        self._spheres.append(
+            {
+                "pose": _pose(xy[0], xy[1], base + self._lift_m + diameter / 2),
+                "size": {"x": diameter, "y": diameter, "z": diameter},
+                "color": _color(*rgb),
+            }
+        )
+
+    def _scene_update(self, time_ns: int) -> dict[str, Any]:
+        """Every entity in full each time, so a viewer that seeks sees the whole scene."""
+        grid = dict(self._grid_entity, timestamp=_stamp(time_ns))
+        return {
+            "deletions": [],
+            "entities": [
+                grid,
+                _entity(
+                    time_ns,
+                    "trajectory",
+                    lines=[_line(_LINE_STRIP, list(self._trajectory), _color(1.0, 0.55, 0.0), 3.0)],
+                ),
+                _entity(time_ns, "waypoints", cubes=list(self._waypoints)),
+                _entity(time_ns, "samples", spheres=list(self._spheres)),
+            ],
+        }
+
+    def _grid_message(self, time_ns: int, name: str, values: np.ndarray) -> dict[str, Any]:
+        """A foxglove.Grid: float64 cells, row-major from the south-west, NaN where there is no cell."""
+        lattice = self._lattice
+        raster = lattice.to_raster(np.asarray(values, dtype=np.float64).reshape(-1))
+        cols = lattice.shape[1]
+        spacing = lattice.spacing_m
+        # The pose is the grid's corner: half a cell south-west of the south-west node.
+        corner = lattice.origin_xy_m - spacing / 2
+        return {
+            "timestamp": _stamp(time_ns),
+            "frame_id": WORLD_FRAME,
+            # Above the highest cell, so the terrain does not hide it.
+            "pose": _pose(corner[0], corner[1], self._grid_top_m + spacing / 2),
+            "column_count": cols,
+            "cell_size": {"x": spacing, "y": spacing},
+            "row_stride": 8 * cols,
+            "cell_stride": 8,
+            "fields": [{"name": name, "offset": 0, "type": _FLOAT64}],
+            "data": base64.b64encode(raster.astype("<f8").tobytes()).decode("ascii"),
+        }
