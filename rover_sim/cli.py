@@ -164,7 +164,7 @@ def _summary(document: dict, out: Path) -> str:
     fitted = [e for e in document["rms"] if e is not None]
     convergence = document["convergence"]
     unit = document["metres_per_unit"]
-    options = ", ".join(f"{k} {v}" for k, v in document["strategy_options"].items())
+    options = ", ".join(f"{k} {v}" for k, v in (document.get("strategy_options") or {}).items())
     lines = [
         f"{document['model']} + {document['strategy']} ({options}) on {document['terrain']}, "
         f"{document['mode']} mode, seed {document['seed']}, {len(document['samples'])} samples",
@@ -195,7 +195,7 @@ def _summary(document: dict, out: Path) -> str:
         ]
     if document["min_location_error_m"] is not None:
         lines.append(f"  predicted minimum is off by:   {document['min_location_error_m']:.1f} m")
-    seconds = [s for s in document["fit_seconds"] if s is not None]
+    seconds = [s for s in document.get("fit_seconds") or [] if s is not None]
     if seconds:
         lines.append(f"  model fit time:                {sum(seconds) / len(seconds):.3f} s per sample")
     lines.append(f"  results: {out / 'metrics.json'}")
@@ -249,12 +249,43 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from rover_sim.report import write_report
+
+    out, log, document = write_report(args.run_dir)
+    total = log.total_samples
+    if log.complete:
+        print(f"run.mcap is complete: {log.samples_read} of {total} samples")
+    else:
+        last = log.samples_read - 1
+        print(
+            f"run.mcap is incomplete: the log ends after sample {last} ({log.samples_read} of {total} samples read); "
+            "the run was stopped early"
+        )
+    print(_summary(document, out))
+    for name in sorted(p.name for p in out.iterdir()):
+        print(f"  wrote {out / name}")
+    return 0
+
+
 def _terrain_export(args: argparse.Namespace) -> int:
     from rover_sim.registry import make_terrain
+    from terrains.mesh import EXPORT_FORMATS, export_terrain
 
-    if args.format != "geotiff":
-        raise UserError(f"unknown format {args.format!r}; expected geotiff")
+    formats = ("geotiff", *EXPORT_FORMATS)
+    if args.format not in formats:
+        raise UserError(f"unknown format {args.format!r}; expected one of {', '.join(formats)}")
     terrain = make_terrain(args.name, **_options(args.terrain_option))
+    if args.format != "geotiff":
+        path = Path(args.out)
+        if path.suffix.lstrip(".") != args.format:
+            path = path / f"{terrain.name}.{args.format}" if path.is_dir() or not path.suffix else path
+        if path.exists() and not args.overwrite:
+            raise UserError(f"{str(path)!r} exists; pass --overwrite or choose another --out")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        export_terrain(terrain, path, args.format)
+        print(f"wrote {path} (vertex colours from the {terrain.field_name})")
+        return 0
     from terrains.geotiff import write_raster_pair
     from terrains.lunar import FIELD_NAME as LUNAR_FIELD
 
@@ -303,12 +334,21 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--overwrite", action="store_true")
     demo.add_argument("--quiet", action="store_true")
     demo.set_defaults(handler=_demo)
+    report = commands.add_parser("report", help="rebuild a run's metrics and figures from its run.mcap")
+    report.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `rover-sim run`")
+    report.set_defaults(handler=_report)
     terrain = commands.add_parser("terrain", help="terrain tools")
     terrain_commands = terrain.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
-    export = terrain_commands.add_parser("export", help="write a terrain's rasters as GeoTIFFs")
+    export = terrain_commands.add_parser(
+        "export", help="write a terrain as a mesh (glb, ply, stl) or as GeoTIFFs"
+    )
     export.add_argument("name", help="terrain name (see `rover-sim list`)")
-    export.add_argument("--format", default="geotiff", help="geotiff (elevation and science rasters)")
-    export.add_argument("--out", required=True, metavar="DIR")
+    export.add_argument(
+        "--format",
+        default="geotiff",
+        help="glb, ply or stl (a mesh coloured by the science field) or geotiff",
+    )
+    export.add_argument("--out", required=True, metavar="FILE|DIR", help="mesh file, or folder for GeoTIFFs")
     export.add_argument("--terrain-option", action="append", default=[], metavar="KEY=VALUE")
     export.add_argument("--overwrite", action="store_true")
     export.set_defaults(handler=_terrain_export)

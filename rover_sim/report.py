@@ -284,3 +284,63 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
     return document
+
+
+def report_document(log: RunLog) -> dict[str, Any]:
+    """A ``metrics.json``-like document from the log alone: the run's settings and its metrics."""
+    config = {key: json.loads(value) for key, value in log.metadata.get("config", {}).items()}
+    document: dict[str, Any] = {
+        "model": config.get("model"),
+        "model_options": config.get("resolved_model_options", {}),
+        "strategy": config.get("strategy"),
+        "strategy_options": config.get("resolved_strategy_options", {}),
+        "seed": config.get("seed"),
+        "noise_variance": config.get("noise_variance"),
+        "seed_samples": config.get("seed_samples"),
+        "mode": None if log.grid is None else log.grid["mode"],
+    }
+    document.update(metrics_from_log(log))
+    document["complete"] = log.complete
+    document["samples_read"] = log.samples_read
+    document["total_samples"] = log.total_samples
+    return document
+
+
+def write_report(run_dir: str | Path) -> tuple[Path, RunLog, dict[str, Any]]:
+    """Rebuild a run's metrics and figures from ``RUN_DIR/run.mcap`` into ``RUN_DIR/report/``.
+
+    Returns the report folder, the log and the rebuilt document.
+
+    Raises:
+        UserError: there is no readable log in ``run_dir``.
+    """
+    from rover_sim.errors import UserError
+    from rover_sim.figures import run_figures
+    from rover_sim.run import write_json_atomic
+
+    run_dir = Path(run_dir)
+    path = run_dir / "run.mcap"
+    if not path.is_file():
+        raise UserError(f"{str(run_dir)!r} has no run.mcap to report on")
+    log = read_run(path)
+    if log.grid is None:
+        raise UserError(f"{str(path)!r} ends before the run's first record; nothing to report")
+    document = report_document(log)
+    cells = np.asarray(log.grid["cells"], dtype=np.int64).reshape(-1, 2)
+    missing = np.full(len(cells), np.nan)
+    prediction = {
+        "grid_xy_m": np.asarray(log.grid["xy"], dtype=np.float64).reshape(-1, 2),
+        "grid_cells": cells,
+        "truth": np.asarray(log.grid["truth"], dtype=np.float64),
+        "mean": missing if log.mean is None else log.cell_values(log.mean),
+        "variance": missing if log.variance is None else log.cell_values(log.variance),
+    }
+    out = run_dir / "report"
+    out.mkdir(exist_ok=True)
+    label = log.grid.get("field_name") or "science value"
+    if log.grid.get("field_units"):
+        label = f"{label} ({log.grid['field_units']})"
+    track = log.pose[:, 1:3] if len(log.pose) else None
+    run_figures(document, prediction, out, track_xy=track, field_label=label)
+    write_json_atomic(out / "metrics.json", document)
+    return out, log, document

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -47,6 +48,7 @@ class RunConfig:
     gravity_m_s2: float | None = None
     world_scale: float | None = None
     render: bool = True
+    frame_rate_hz: float = 0.5
 
     def validate(self) -> None:
         if self.mode not in MODES:
@@ -233,6 +235,64 @@ class ProgressBar(EpisodeCallback):
         self.bar.close()
 
 
+class RunFilm:
+    """Turns the renderer's frames into the run's video and the log's camera images.
+
+    Each frame time gives one video frame with the chase view (left) beside the overhead
+    view (right), and one JPEG per camera in ``run.mcap``.
+    """
+
+    CAMERAS = ("chase", "overhead")
+    JPEG_QUALITY = 85
+
+    def __init__(self, path: Path, recorder: Any) -> None:
+        self.path = path
+        self.recorder = recorder
+        self._pending: dict[str, np.ndarray] = {}
+        self._video: Any = None
+
+    def add(self, camera: str, time_s: float, rgb: np.ndarray) -> None:
+        """Take one rendered (h, w, 3) uint8 frame of ``camera`` at simulated ``time_s``."""
+        import io
+
+        from PIL import Image
+
+        buffer = io.BytesIO()
+        Image.fromarray(rgb).save(buffer, format="JPEG", quality=self.JPEG_QUALITY)
+        self.recorder.add_image(camera, time_s, buffer.getvalue(), "jpeg")
+        self._pending[camera] = rgb
+        if len(self._pending) == len(self.CAMERAS):
+            frame = np.hstack([self._pending[name] for name in self.CAMERAS])
+            self._pending.clear()
+            if self._video is None:
+                from rover_sim.video import VideoWriter
+
+                self._video = VideoWriter(self.path, frame.shape[1], frame.shape[0])
+            self._video.append(frame)
+
+    def close(self) -> None:
+        if self._video is not None:
+            self._video.close()
+
+
+def run_metadata(
+    config: RunConfig, *, model_options: dict[str, Any], strategy_options: dict[str, Any]
+) -> dict[str, dict[str, str]]:
+    """The run's configuration and software versions, as string records for the MCAP log."""
+    import platform
+
+    versions = {"rover-sim": _version(), "python": platform.python_version()}
+    for package in ("numpy", "torch", "gpytorch", "mujoco", "dm-control", "mcap"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[package] = "not installed"
+    settings = {key: json.dumps(value) for key, value in dataclasses.asdict(config).items()}
+    settings["resolved_model_options"] = json.dumps(model_options)
+    settings["resolved_strategy_options"] = json.dumps(strategy_options)
+    return {"config": settings, "versions": versions}
+
+
 def execute(
     config: RunConfig,
     out: Path | None,
@@ -240,10 +300,13 @@ def execute(
     overwrite: bool = False,
     callbacks: list[EpisodeCallback] | None = None,
     terrain: Terrain | None = None,
+    record: bool = True,
 ) -> dict[str, Any]:
-    """Run ``config``; write ``out/metrics.json`` and ``out/prediction.npz`` if ``out`` is set.
+    """Run ``config``; returns the metrics document.
 
-    Returns the metrics document.
+    With ``out`` set, the run folder gets ``run.mcap`` (written while the run goes),
+    ``metrics.json`` and ``prediction.npz``, and unless ``config.render`` is off, the
+    figures and (physics mode) ``video.mp4``. ``record=False`` writes only the last two.
     """
     config.validate()
     if out is not None:
@@ -263,6 +326,27 @@ def execute(
         config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
     )
     model = make_model(config.model, seed=config.seed, **config.model_options)
+    callbacks = list(callbacks or [])
+    observers: list[Any] = []
+    recorder = frames = film = None
+    if out is not None and record:
+        from rover_sim.telemetry import McapRecorder
+
+        metadata = run_metadata(
+            config,
+            model_options=dict(model.options()),
+            strategy_options=dict(strategy.options()) if hasattr(strategy, "options") else {},
+        )
+        recorder = McapRecorder(out / "run.mcap", metadata=metadata)
+        callbacks.append(recorder)
+        observers.append(recorder)
+        if config.render and config.mode == "physics":
+            from rover_sim.render import FrameRecorder
+
+            film = RunFilm(out / "video.mp4", recorder)
+            frames = FrameRecorder(cameras=RunFilm.CAMERAS, fps=config.frame_rate_hz, on_frame=film.add)
+            callbacks.append(frames)
+            observers.append(frames)
     mover = None
     if config.mode == "physics":
         from rover_sim.controller import ControllerParams
@@ -271,18 +355,25 @@ def execute(
         controller = ControllerParams(
             **({} if config.speed_limit_m_s is None else {"speed_limit_m_s": config.speed_limit_m_s})
         )
-        mover = PhysicsMover(options=PhysicsOptions(controller=controller, gravity_m_s2=config.gravity_m_s2))
-    result = run_episode(
-        terrain,
-        model,
-        strategy,
-        seed=config.seed,
-        samples=samples,
-        noise_variance=float(config.noise_variance),
-        seed_samples=config.seed_samples,
-        mover=mover,
-        callbacks=callbacks or [],
-    )
+        options = PhysicsOptions(controller=controller, gravity_m_s2=config.gravity_m_s2)
+        mover = PhysicsMover(options=options, observers=observers)
+    try:
+        result = run_episode(
+            terrain,
+            model,
+            strategy,
+            seed=config.seed,
+            samples=samples,
+            noise_variance=float(config.noise_variance),
+            seed_samples=config.seed_samples,
+            mover=mover,
+            callbacks=callbacks,
+        )
+    finally:
+        # The video and the log are closed whatever happened, so what was written stays readable.
+        for closing in (frames, film, recorder):
+            if closing is not None:
+                closing.close()
     document = metrics_document(
         config,
         terrain,
@@ -291,14 +382,33 @@ def execute(
         strategy_options=dict(strategy.options()) if hasattr(strategy, "options") else {},
     )
     if out is not None:
-        nothing = np.full(terrain.num_cells, np.nan)
-        write_npz_atomic(
-            out / "prediction.npz",
-            grid_xy_m=terrain.grid_xy_m,
-            grid_cells=terrain.grid_cells,
-            truth=terrain.truth,
-            mean=nothing if result.final_mean is None else result.final_mean,
-            variance=nothing if result.final_variance is None else result.final_variance,
-        )
+        write_npz_atomic(out / "prediction.npz", **_prediction_arrays(terrain, result))
+        if config.render and record:
+            from rover_sim.figures import run_figures
+
+            track = None if recorder is None or recorder.track_xy is None else recorder.track_xy
+            run_figures(
+                document,
+                _prediction_arrays(terrain, result),
+                out,
+                terrain_elevation=terrain.elevation,
+                track_xy=track,
+                field_label=_field_label(terrain),
+            )
         write_json_atomic(out / "metrics.json", document)
     return document
+
+
+def _field_label(terrain: Terrain) -> str:
+    return f"{terrain.field_name} ({terrain.field_units})" if terrain.field_units else terrain.field_name
+
+
+def _prediction_arrays(terrain: Terrain, result: EpisodeResult) -> dict[str, np.ndarray]:
+    nothing = np.full(terrain.num_cells, np.nan)
+    return {
+        "grid_xy_m": terrain.grid_xy_m,
+        "grid_cells": terrain.grid_cells,
+        "truth": terrain.truth,
+        "mean": nothing if result.final_mean is None else result.final_mean,
+        "variance": nothing if result.final_variance is None else result.final_variance,
+    }

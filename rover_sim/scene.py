@@ -10,22 +10,17 @@ is much faster than passing a million numbers through XML.
 from __future__ import annotations
 
 import math
-import os
 import struct
 import zlib
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
+from dm_control import mjcf
 
-# Headless by default: dm_control picks a GL backend at import time for rendering.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco  # noqa: E402
-from dm_control import mjcf  # noqa: E402
-
-from rover_sim.rover import SOJOURNER, RoverSpec, add_rover  # noqa: E402
-from terrains.base import Terrain  # noqa: E402
-from terrains.mesh import science_colours  # noqa: E402
+from rover_sim.rover import SOJOURNER, RoverSpec, add_rover
+from terrains.base import Terrain
+from terrains.mesh import science_colours
 
 __all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S"]
 

@@ -733,6 +733,13 @@ class McapRecorder(EpisodeCallback):
         return self._now_ns / 1e9
 
     @property
+    def track_xy(self) -> np.ndarray | None:
+        """(n, 2) driven track so far (decimated as in ``/scene``), metres; None before any."""
+        if not self._trajectory:
+            return None
+        return np.array([[p["x"], p["y"]] for p in self._trajectory], dtype=np.float64)
+
+    @property
     def last_prediction_index(self) -> int | None:
         """Sample index of the last `on_prediction`, or None before the first."""
         return self._last_prediction
