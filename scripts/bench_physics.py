@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
 """Physics benchmark: real-time factor of the default rover, and how many waypoints it reaches.
 
+Also the real-time factor with rendering on (the run's default frame rate, both cameras, video
+encoding included) and the rendering frame rate.
+
 The real-time factor is simulated seconds per wall second while the rover drives a
 science-blind snake over the parabola, one core, no rendering, no model fitting (so only
 physics and the controller are timed). The reach rate is the fraction of waypoints reached
@@ -25,31 +28,50 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 
-def realtime_factor(legs: int) -> dict:
+def realtime_factor(legs: int, *, render: bool = False) -> dict:
+    import tempfile
+
     from rover_sim.physics import PhysicsMover
     from rover_sim.registry import make_terrain
+    from rover_sim.run import RunConfig
     from strategies.science_blind import snake_path
 
     terrain = make_terrain("parabola")
     lookup = {(int(r), int(c)): i for i, (r, c) in enumerate(terrain.grid_cells)}
     order = [lookup[cell] for cell in snake_path(*terrain.grid_shape)][:: terrain.science_blind_stride]
-    mover = PhysicsMover()
+    frames = None
+    observers = []
+    if render:
+        from rover_sim.render import FrameRecorder
+
+        # The run's default frame rate and cameras, with the videos encoded as in a run.
+        frames = FrameRecorder(video_dir=tempfile.mkdtemp(), fps=RunConfig().frame_rate_hz)
+        observers.append(frames)
+    mover = PhysicsMover(observers=observers)
     mover.reset(terrain, terrain.grid_xy_m[order[0]])
     start_sim = mover.scene.data.time
     start = time.perf_counter()
     reached = 0
     for cell in order[1 : legs + 1]:
         reached += mover.move(terrain.grid_xy_m[cell]).reached
+    if frames is not None:
+        frames.close()
     wall = time.perf_counter() - start
     simulated = mover.scene.data.time - start_sim
-    return {
-        "name": "physics, parabola snake, no rendering",
+    row = {
+        "name": "physics, parabola snake, "
+        + ("rendering at the default frame rate" if render else "no rendering"),
         "legs": legs,
         "simulated_s": simulated,
         "wall_s": wall,
         "realtime_factor": simulated / wall,
         "reached": reached / legs,
     }
+    if frames is not None:
+        rendered = sum(frames.frames_rendered.values())
+        row["frames"] = rendered
+        row["render_fps"] = rendered / max(frames.render_seconds, 1e-9)
+    return row
 
 
 def reach_rate(terrain: str, samples: int | None, world_scale: float | None) -> dict:
@@ -84,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--samples", type=int, help="samples per reach-rate run (default: the paper's)")
     parser.add_argument("--world-scale", type=float, help="world scale for the lunar terrains")
     parser.add_argument("--smoke", action="store_true", help="3 legs and 12-sample runs on the parabola")
+    parser.add_argument("--no-render", action="store_true", help="skip the rendering benchmark")
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
     if args.smoke:
@@ -99,6 +122,20 @@ def main(argv: list[str] | None = None) -> int:
         f"target >= 100x)",
         flush=True,
     )
+    if not args.no_render:
+        from rover_sim.render import gl_backend_available
+
+        available, reason = gl_backend_available()
+        if available:
+            row = realtime_factor(max(1, args.legs // 3), render=True)
+            rows.append(row)
+            print(
+                f"with rendering: {row['realtime_factor']:.0f}x real time (target >= 20x), "
+                f"{row['render_fps']:.1f} frames/s rendered ({row['frames']} frames, chase and overhead, 640x360)",
+                flush=True,
+            )
+        else:
+            print(f"rendering skipped: {reason}", flush=True)
     for terrain in [t for t in args.terrains.split(",") if t]:
         scale = args.world_scale if terrain.startswith("lunar") else None
         row = reach_rate(terrain, args.samples, scale)

@@ -230,3 +230,51 @@ def test_terrain_export_writes_geotiffs_that_read_back_as_the_same_terrain(tmp_p
     assert document["true_min_xy"] == terrain.true_min_xy_m.tolist()
     again = rover_sim("terrain", "export", "lunar-3km", "--out", str(tmp_path))
     assert_user_error(again, "exists", "--overwrite")
+
+
+def test_report_rebuilds_a_run_and_reads_a_cut_off_log(tmp_path):
+    out = tmp_path / "run"
+    result = rover_sim("run", "--mode", "grid", "--samples", "14", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert {"run.mcap", "metrics.json", "maps.png", "curves.png", "trajectory.png"} <= {
+        p.name for p in out.iterdir()
+    }
+    report = rover_sim("report", str(out))
+    assert report.returncode == 0, report.stderr
+    assert "complete: 14 of 14 samples" in report.stdout
+    original = json.loads((out / "metrics.json").read_text())
+    rebuilt = json.loads((out / "report" / "metrics.json").read_text())
+    for key in ("rms", "grid_distance_m", "convergence", "min_location_error_m"):
+        assert rebuilt[key] == original[key], key
+    # Cut the log in half, as a killed run would leave it.
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    data = (out / "run.mcap").read_bytes()
+    (cut / "run.mcap").write_bytes(data[: len(data) // 2])
+    partial = rover_sim("report", str(cut))
+    assert partial.returncode == 0, partial.stderr
+    assert "incomplete: the log ends after sample" in partial.stdout
+    assert (cut / "report" / "curves.png").stat().st_size > 0
+    assert_user_error(rover_sim("report", str(tmp_path / "nothing")), "no run.mcap")
+
+
+def test_no_render_writes_no_pictures(tmp_path):
+    out = tmp_path / "run"
+    result = rover_sim("run", "--samples", "11", "--no-render", "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {"run.mcap", "metrics.json"} <= names
+    assert not names & {"video.mp4", "maps.png", "curves.png", "trajectory.png"}
+
+
+def test_terrain_export_as_a_mesh(tmp_path):
+    import trimesh
+
+    path = tmp_path / "parabola.ply"
+    result = rover_sim("terrain", "export", "parabola", "--format", "ply", "--out", str(path))
+    assert result.returncode == 0, result.stderr
+    mesh = trimesh.load(path, force="mesh")
+    assert mesh.vertices.shape[0] > 1000
+    assert_user_error(
+        rover_sim("terrain", "export", "parabola", "--format", "obj", "--out", str(path)), "obj", "glb"
+    )
