@@ -244,6 +244,9 @@ class RunFilm:
 
     CAMERAS = ("chase", "overhead")
     JPEG_QUALITY = 85
+    #: Shadows and anti-aliasing double the cost of a frame on a CPU renderer; a run's film
+    #: does without them so that rendering keeps up with the physics.
+    RENDER_OPTIONS = {"shadows": False, "multisamples": 0}
 
     def __init__(self, path: Path, recorder: Any) -> None:
         self.path = path
@@ -344,7 +347,9 @@ def execute(
             from rover_sim.render import FrameRecorder
 
             film = RunFilm(out / "video.mp4", recorder)
-            frames = FrameRecorder(cameras=RunFilm.CAMERAS, fps=config.frame_rate_hz, on_frame=film.add)
+            frames = FrameRecorder(
+                cameras=RunFilm.CAMERAS, fps=config.frame_rate_hz, on_frame=film.add, **RunFilm.RENDER_OPTIONS
+            )
             callbacks.append(frames)
             observers.append(frames)
     mover = None

@@ -33,7 +33,7 @@ def realtime_factor(legs: int, *, render: bool = False) -> dict:
 
     from rover_sim.physics import PhysicsMover
     from rover_sim.registry import make_terrain
-    from rover_sim.run import RunConfig
+    from rover_sim.run import RunConfig, RunFilm
     from strategies.science_blind import snake_path
 
     terrain = make_terrain("parabola")
@@ -45,7 +45,9 @@ def realtime_factor(legs: int, *, render: bool = False) -> dict:
         from rover_sim.render import FrameRecorder
 
         # The run's default frame rate and cameras, with the videos encoded as in a run.
-        frames = FrameRecorder(video_dir=tempfile.mkdtemp(), fps=RunConfig().frame_rate_hz)
+        frames = FrameRecorder(
+            video_dir=tempfile.mkdtemp(), fps=RunConfig().frame_rate_hz, **RunFilm.RENDER_OPTIONS
+        )
         observers.append(frames)
     mover = PhysicsMover(observers=observers)
     mover.reset(terrain, terrain.grid_xy_m[order[0]])
