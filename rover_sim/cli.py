@@ -99,6 +99,13 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="shrink the world by 0 < S <= 1 (slopes kept); default 1",
     )
     physics.add_argument("--no-render", action="store_true", help="turn off everything visual")
+    physics.add_argument(
+        "--frame-rate",
+        type=float,
+        metavar="HZ",
+        default=0.5,
+        help="video frames per simulated second (default 0.5, played back at 10 fps)",
+    )
     output = parser.add_argument_group("output")
     output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     output.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -146,6 +153,7 @@ def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         gravity_m_s2=args.gravity,
         world_scale=args.world_scale,
         render=not args.no_render,
+        frame_rate_hz=args.frame_rate,
     )
 
 

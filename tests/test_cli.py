@@ -126,6 +126,7 @@ BAD_INPUT = [
     (["--noise", "nan"], ["--noise"]),
     (["--mode", "teleport"], ["unknown mode 'teleport'"]),
     (["--speed-limit", "-1"], ["speed limit", "-1"]),
+    (["--frame-rate", "0"], ["frame rate", "0"]),
     (["--world-scale", "3"], ["world scale", "3"]),
     (["--mode", "grid", "--gravity", "3.7"], ["physics only"]),
     (["--strategy", "snake", "--horizon", "nn"], ["no option 'horizon'"]),
