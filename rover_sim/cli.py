@@ -207,6 +207,15 @@ def _summary(document: dict, out: Path) -> str:
     if seconds:
         lines.append(f"  model fit time:                {sum(seconds) / len(seconds):.3f} s per sample")
     lines.append(f"  results: {out / 'metrics.json'}")
+    extras = [
+        ("video", "video.mp4"),
+        ("log (opens in Foxglove)", "run.mcap"),
+        ("figures", "maps.png"),
+    ]
+    for label, name in extras:
+        if (out / name).exists():
+            shown = out / name if name != "maps.png" else f"{out}/{{maps,curves,trajectory}}.png"
+            lines.append(f"  {label}: {shown}")
     return "\n".join(lines)
 
 
@@ -223,7 +232,13 @@ def _demo(args: argparse.Namespace) -> int:
             suffix += 1
             out = Path("runs") / f"demo-{stamp}-{suffix}"
     config = RunConfig(
-        terrain="parabola", model="gp", strategy="active", horizon="local", samples=DEMO_SAMPLES
+        terrain="parabola",
+        model="gp",
+        strategy="active",
+        horizon="local",
+        samples=DEMO_SAMPLES,
+        mode="physics",
+        render=not args.no_render,
     )
     print(
         "rover-sim demo: a six-wheeled rover explores a 40 m parabola-shaped field in MuJoCo. A Gaussian process\n"
@@ -341,6 +356,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", metavar="DIR", help="run folder (default: a new folder under runs/)")
     demo.add_argument("--overwrite", action="store_true")
     demo.add_argument("--quiet", action="store_true")
+    demo.add_argument("--no-render", action="store_true", help="no video, no figures")
     demo.set_defaults(handler=_demo)
     report = commands.add_parser("report", help="rebuild a run's metrics and figures from its run.mcap")
     report.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `rover-sim run`")
