@@ -75,6 +75,12 @@ def test_demo_runs_and_summarises(tmp_path):
     assert "grid distance" in result.stdout and "physical distance" in result.stdout
     document = json.loads((tmp_path / "demo" / "metrics.json").read_text())
     assert document["mode"] == "physics" and len(document["samples"]) == 60
+    written = {p.name for p in (tmp_path / "demo").iterdir()}
+    assert {"run.mcap", "metrics.json", "maps.png", "curves.png", "trajectory.png"} <= written
+    from rover_sim.render import gl_backend_available
+
+    if gl_backend_available()[0]:
+        assert "video.mp4" in written and "video" in result.stdout
 
 
 def _readme_plugin() -> str:
