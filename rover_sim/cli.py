@@ -36,7 +36,7 @@ def _variance(text: str) -> float:
     return value
 
 
-def _add_run_options(parser: argparse.ArgumentParser) -> None:
+def _add_run_options(parser: argparse.ArgumentParser, *, single: bool = True) -> None:
     world = parser.add_argument_group("world")
     world.add_argument(
         "--terrain", default="parabola", help="terrain name (see `rover-sim list`); default parabola"
@@ -61,12 +61,15 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="terrain option (repeatable)",
     )
     method = parser.add_argument_group("method")
-    method.add_argument("--model", default="gp", help="gp, bnn, module:Class or file.py:Class; default gp")
-    method.add_argument(
-        "--strategy",
-        default="active",
-        help="snake, spiral, active, module:Class or file.py:Class; default active",
-    )
+    if single:
+        method.add_argument(
+            "--model", default="gp", help="gp, bnn, module:Class or file.py:Class; default gp"
+        )
+        method.add_argument(
+            "--strategy",
+            default="active",
+            help="snake, spiral, active, module:Class or file.py:Class; default active",
+        )
     method.add_argument(
         "--horizon", choices=("nn", "local", "global"), help="active learner's prediction horizon"
     )
@@ -135,8 +138,8 @@ def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     terrain_options.update(given)
     return RunConfig(
         terrain=args.terrain,
-        model=args.model,
-        strategy=args.strategy,
+        model=getattr(args, "model", "gp"),
+        strategy=getattr(args, "strategy", "active"),
         seed=args.seed,
         mode=args.mode,
         samples=args.samples,
@@ -272,6 +275,35 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _list_of(text: str, what: str) -> list[str]:
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items:
+        raise UserError(f"--{what} needs a comma-separated list, got {text!r}")
+    return items
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from rover_sim.compare import compare
+
+    seeds = []
+    for text in _list_of(args.seeds, "seeds"):
+        if not text.isdigit():
+            raise UserError(f"--seeds takes whole numbers >= 0, got {text!r}")
+        seeds.append(int(text))
+    _, table = compare(
+        _config(args),
+        strategies=_list_of(args.strategies, "strategies"),
+        models=_list_of(args.models, "models"),
+        seeds=seeds,
+        out=Path(args.out),
+        overwrite=args.overwrite,
+        quiet=args.quiet,
+    )
+    print(table)
+    print(f"comparison: {Path(args.out) / 'comparison.md'}")
+    return 0
+
+
 def _report(args: argparse.Namespace) -> int:
     from rover_sim.report import write_report
 
@@ -358,6 +390,17 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--quiet", action="store_true")
     demo.add_argument("--no-render", action="store_true", help="no video, no figures")
     demo.set_defaults(handler=_demo)
+    comparison = commands.add_parser(
+        "compare", help="run several strategies (and models, seeds) on the same terrain, starts and noise"
+    )
+    comparison.add_argument(
+        "--strategies", required=True, help="comma-separated: names, module:Class, file.py:Class"
+    )
+    comparison.add_argument("--models", default="gp", help="comma-separated model names (default gp)")
+    comparison.add_argument("--seeds", default="0", help="comma-separated seeds (default 0)")
+    _add_run_options(comparison, single=False)
+    comparison.add_argument("--out", required=True, metavar="DIR")
+    comparison.set_defaults(handler=_compare)
     report = commands.add_parser("report", help="rebuild a run's metrics and figures from its run.mcap")
     report.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `rover-sim run`")
     report.set_defaults(handler=_report)

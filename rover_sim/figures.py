@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -684,3 +685,59 @@ def _trajectory_figure(
     where = "terrain elevation" if elevation is not None else "science field on the grid"
     figure.suptitle(f"{run.title()}\ntrajectory over the {where}, {run.count} samples", fontsize=11)
     return figure
+
+
+def comparison_figure(
+    documents: Sequence[Mapping[str, Any]], labels: Sequence[str], path: Path, *, dpi: int = 120
+) -> Path:
+    """One figure comparing strategies and models over seeds: ``comparison.png``.
+
+    Left: RMS error against samples, mean over seeds with the range shaded, one line per
+    strategy × model. Right: distance until the end of the run in metres, grid and (physics)
+    driven, mean ± sd over seeds.
+
+    Args:
+        documents: run documents (``metrics.json`` contents).
+        labels: the strategy label of each document, same order.
+        path: the PNG to write.
+    """
+    figure = _new_figure(13.0, 5.0)
+    curves, bars = figure.subplots(1, 2, gridspec_kw={"width_ratios": [3, 2]})
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for document, label in zip(documents, labels, strict=True):
+        groups.setdefault((label, str(document["model"])), []).append(document)
+    from matplotlib import colormaps
+
+    palette = colormaps["tab10"]
+    names = []
+    for k, ((label, model), group) in enumerate(groups.items()):
+        errors = np.array([[np.nan if e is None else e for e in d["rms"]] for d in group], dtype=float)
+        x = np.arange(1, errors.shape[1] + 1)
+        colour = palette(k % 10)
+        style = "-" if model == "gp" else "--"
+        with warnings.catch_warnings():
+            # Samples before the first fit have no error in any seed: NaN, as intended.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean, low, high = (f(errors, axis=0) for f in (np.nanmean, np.nanmin, np.nanmax))
+        curves.plot(x, mean, style, color=colour, label=f"{label} · {model.upper()}")
+        if len(group) > 1:
+            curves.fill_between(x, low, high, color=colour, alpha=0.15)
+        names.append(f"{label}\n{model.upper()}")
+        grid = [d["grid_distance_m"][-1] for d in group]
+        bars.bar(k - 0.2, np.mean(grid), 0.4, yerr=np.std(grid), color=colour, alpha=0.55, capsize=3)
+        if all("physical_distance_m" in d for d in group):
+            driven = [d["physical_distance_m"][-1] for d in group]
+            bars.bar(k + 0.2, np.mean(driven), 0.4, yerr=np.std(driven), color=colour, capsize=3, hatch="//")
+    curves.set_yscale("log")
+    curves.set_xlabel("sample")
+    curves.set_ylabel("RMS error over the grid")
+    curves.grid(True, which="both", alpha=0.3)
+    curves.legend(fontsize=8, ncol=2)
+    bars.set_xticks(range(len(names)), names, fontsize=8)
+    bars.set_ylabel("distance travelled (m)")
+    bars.set_title("grid distance (light) and driven distance (hatched)", fontsize=10)
+    first = documents[0]
+    figure.suptitle(
+        f"{first['terrain']} | {first['mode']} mode | {len({d['seed'] for d in documents})} seed(s)"
+    )
+    return _save_atomic(figure, path, dpi)

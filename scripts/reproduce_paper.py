@@ -14,14 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
-
-import numpy as np
 
 STRATEGIES = {
     "SB snake": ("snake", None),
@@ -54,59 +51,6 @@ def _trial(job: dict) -> dict:
         mode="grid",
     )
     return execute(config, out, overwrite=True)
-
-
-def _mean_sd(values: list[float], digits: int = 3) -> str:
-    values = [v for v in values if v is not None and math.isfinite(v)]
-    if not values:
-        return "—"
-    return f"{np.mean(values):.{digits}g} ± {np.std(values):.{digits - 1}g}"
-
-
-def summarise(documents: list[dict]) -> list[dict]:
-    """One row per terrain x model x strategy with the paper's metrics over trials."""
-    rows = []
-    keys = sorted(
-        {(d["terrain"], d["model"], d["_label"]) for d in documents}, key=lambda k: (k[0], k[2], k[1])
-    )
-    for terrain, model, label in keys:
-        group = [d for d in documents if (d["terrain"], d["model"], d["_label"]) == (terrain, model, label)]
-        unit = group[0]["metres_per_unit"]
-        converged = [d for d in group if d["convergence"]["converged"]]
-        fit = [float(np.mean([s for s in d["fit_seconds"] if s is not None])) for d in group]
-        rows.append(
-            {
-                "terrain": terrain,
-                "model": model,
-                "strategy": label,
-                "trials": len(group),
-                "converged": len(converged),
-                "fit_s": fit,
-                "final_rms": [[e for e in d["rms"] if e is not None][-1] for d in group],
-                "rms_c": [d["convergence"]["rms"] for d in converged],
-                "i_c": [d["convergence"]["index"] + 1 for d in converged],
-                "d_c_units": [d["convergence"]["grid_distance_m"] / unit for d in converged],
-                "e_min_units": [d["min_location_error_m"] / unit for d in group],
-                "distance_units": [d["grid_distance_m"][-1] / unit for d in group],
-            }
-        )
-    return rows
-
-
-def table(rows: list[dict]) -> str:
-    header = (
-        "| terrain | model | strategy | fit s/sample | final RMS | conv. | RMS e_c | samples i_c "
-        "| distance d_c | e_min | total distance |"
-    )
-    lines = [header, "|" + "---|" * 11]
-    for r in rows:
-        lines.append(
-            f"| {r['terrain']} | {r['model'].upper()} | {r['strategy']} | {_mean_sd(r['fit_s'])} "
-            f"| {_mean_sd(r['final_rms'])} | {r['converged']}/{r['trials']} | {_mean_sd(r['rms_c'])} "
-            f"| {_mean_sd(r['i_c'])} | {_mean_sd(r['d_c_units'])} | {_mean_sd(r['e_min_units'])} "
-            f"| {_mean_sd(r['distance_units'])} |"
-        )
-    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,7 +120,6 @@ def main(argv: list[str] | None = None) -> int:
         for done, future in enumerate(as_completed(futures), 1):
             job = futures[future]
             document = future.result()
-            document["_label"] = job["label"]
             documents.append(document)
             elapsed = time.perf_counter() - started
             eta = elapsed / done * (len(jobs) - done)
@@ -186,11 +129,13 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-    rows = summarise(documents)
+    from rover_sim.tables import markdown_table, summarise
+
+    rows = summarise(documents, order=list(STRATEGIES))
     text = (
         f"Grid mode, noiseless, {len(args.seeds.split(','))} seed(s); BNN iterations per sample: "
         f"{args.bnn_iterations} (paper: 10000). Distances and e_min in the paper's units; "
-        "mean ± sd over trials; e_c, i_c and d_c over converged trials only.\n\n" + table(rows)
+        "mean ± sd over trials; e_c, i_c and d_c over converged trials only.\n\n" + markdown_table(rows)
     )
     print(text)
     out.mkdir(parents=True, exist_ok=True)

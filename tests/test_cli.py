@@ -285,3 +285,25 @@ def test_terrain_export_as_a_mesh(tmp_path):
     assert_user_error(
         rover_sim("terrain", "export", "parabola", "--format", "obj", "--out", str(path)), "obj", "glb"
     )
+
+
+def test_compare_gives_every_strategy_the_same_start_and_noise_and_runs_a_user_plugin(tmp_path):
+    (tmp_path / "my_strategy.py").write_text(_readme_plugin())
+    out = tmp_path / "cmp"
+    plugin = f"{tmp_path / 'my_strategy.py'}:MostUncertainNeighbour"
+    result = rover_sim(
+        "compare", "--terrain", "parabola", "--strategies", f"snake,active,{plugin}", "--seeds", "0,1",
+        "--samples", "12", "--mode", "grid", "--noise", "0.02", "--out", str(out), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "MostUncertainNeighbour" in result.stdout and "SB snake" in result.stdout
+    documents = [json.loads(p.read_text()) for p in sorted(out.glob("*/metrics.json"))]
+    assert len(documents) == 6
+    for seed in (0, 1):
+        runs = [d for d in documents if d["seed"] == seed]
+        assert len({tuple(d["start_xy"]) for d in runs}) == 1, "every strategy starts in the same cell"
+        noise = [[s["value"] - s["truth"] for s in d["samples"]] for d in runs]
+        for other in noise[1:]:
+            assert other == pytest.approx(noise[0], abs=1e-12), "every strategy sees the same noise draws"
+    assert (out / "comparison.md").read_text().count("| parabola |") == 3
+    assert (out / "comparison.png").stat().st_size > 10_000

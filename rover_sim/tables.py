@@ -1,0 +1,111 @@
+"""Summaries of many runs: the paper's metrics as mean ± sd per terrain × model × strategy."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["strategy_label", "summarise", "markdown_table", "mean_sd"]
+
+
+def strategy_label(document: dict[str, Any]) -> str:
+    """A short name for a run's strategy: the paper's labels for the built-in ones."""
+    name = document["strategy"]
+    options = document.get("strategy_options") or {}
+    if name == "active":
+        return f"AL-{options.get('horizon', 'local')}"
+    if name in ("snake", "spiral"):
+        return f"SB {name}"
+    return name.rpartition(":")[2]  # a plugin: its class name
+
+
+def mean_sd(values: Sequence[float | None], digits: int = 3) -> str:
+    """``mean ± sd`` of the finite values, or a dash when there are none."""
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    if not finite:
+        return "—"
+    return f"{np.mean(finite):.{digits}g} ± {np.std(finite):.{max(digits - 1, 1)}g}"
+
+
+def summarise(
+    documents: Sequence[dict[str, Any]],
+    *,
+    label: Callable[[dict[str, Any]], str] = strategy_label,
+    order: Sequence[str] = (),
+) -> list[dict[str, Any]]:
+    """One row per terrain × model × strategy label, holding every trial's value per metric.
+
+    Distances and the minimum-location error are in the paper's units (metres divided by
+    the terrain's metres per unit). Convergence metrics cover converged trials only.
+    Rows are sorted by terrain, then by ``order`` of labels (others after, by name), GP first.
+    """
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for document in documents:
+        groups.setdefault((document["terrain"], document["model"], label(document)), []).append(document)
+
+    def sort_key(key: tuple[str, str, str]) -> tuple[Any, ...]:
+        terrain, model, name = key
+        position = list(order).index(name) if name in order else len(order)
+        return (terrain, position, name, model != "gp", model)
+
+    rows = []
+    for key in sorted(groups, key=sort_key):
+        group = groups[key]
+        unit = group[0]["metres_per_unit"]
+        converged = [d for d in group if d["convergence"]["converged"]]
+        row: dict[str, Any] = {
+            "terrain": key[0],
+            "model": key[1],
+            "strategy": key[2],
+            "trials": len(group),
+            "converged": len(converged),
+            "fit_s": [
+                float(np.mean([s for s in d["fit_seconds"] if s is not None] or [np.nan])) for d in group
+            ],
+            "final_rms": [([e for e in d["rms"] if e is not None] or [None])[-1] for d in group],
+            "rms_c": [d["convergence"]["rms"] for d in converged],
+            "i_c": [d["convergence"]["index"] + 1 for d in converged],
+            "d_c_units": [d["convergence"]["grid_distance_m"] / unit for d in converged],
+            "e_min_units": [
+                None if d["min_location_error_m"] is None else d["min_location_error_m"] / unit for d in group
+            ],
+            "distance_units": [d["grid_distance_m"][-1] / unit for d in group],
+        }
+        if all("physical_distance_m" in d for d in group):
+            row["physical_units"] = [d["physical_distance_m"][-1] / unit for d in group]
+            row["physical_d_c_units"] = [d["convergence"]["physical_distance_m"] / unit for d in converged]
+            row["reached"] = [d["waypoints_reached"] for d in group]
+            row["energy_j"] = [d["energy_j"][-1] for d in group]
+        rows.append(row)
+    return rows
+
+
+def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The rows as a Markdown table; physical columns appear when every row has them."""
+    physical = bool(rows) and all("physical_units" in r for r in rows)
+    columns = [
+        ("terrain", lambda r: r["terrain"]),
+        ("model", lambda r: r["model"].upper()),
+        ("strategy", lambda r: r["strategy"]),
+        ("fit s/sample", lambda r: mean_sd(r["fit_s"])),
+        ("final RMS", lambda r: mean_sd(r["final_rms"])),
+        ("conv.", lambda r: f"{r['converged']}/{r['trials']}"),
+        ("RMS e_c", lambda r: mean_sd(r["rms_c"])),
+        ("samples i_c", lambda r: mean_sd(r["i_c"])),
+        ("grid d_c", lambda r: mean_sd(r["d_c_units"])),
+        ("e_min", lambda r: mean_sd(r["e_min_units"])),
+        ("grid distance", lambda r: mean_sd(r["distance_units"])),
+    ]
+    if physical:
+        columns += [
+            ("physical d_c", lambda r: mean_sd(r["physical_d_c_units"])),
+            ("physical distance", lambda r: mean_sd(r["physical_units"])),
+            ("reached", lambda r: mean_sd(r["reached"])),
+            ("energy J", lambda r: mean_sd(r["energy_j"])),
+        ]
+    lines = ["| " + " | ".join(name for name, _ in columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(cell(r) for _, cell in columns) + " |" for r in rows]
+    return "\n".join(lines)
