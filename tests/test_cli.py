@@ -49,7 +49,7 @@ def test_run_writes_metrics(tmp_path):
     out = tmp_path / "run"
     result = rover_sim(
         "run", "--terrain", "parabola", "--model", "gp", "--strategy", "spiral",
-        "--samples", "15", "--seed", "2", "--noise", "0.02", "--out", str(out), "--quiet",
+        "--samples", "15", "--seed", "2", "--noise", "0.02", "--out", str(out), "--quiet", "--no-render",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     document = json.loads((out / "metrics.json").read_text())
@@ -97,7 +97,7 @@ def test_the_readme_example_plugin_runs_from_a_file(tmp_path):
     out = tmp_path / "run"
     result = rover_sim(
         "run", "--strategy", f"{tmp_path / 'my_strategy.py'}:MostUncertainNeighbour",
-        "--samples", "20", "--out", str(out), "--quiet",
+        "--samples", "20", "--out", str(out), "--quiet", "--no-render",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     document = json.loads((out / "metrics.json").read_text())
@@ -113,7 +113,7 @@ def test_a_plugin_given_as_module_and_class(tmp_path):
     out = tmp_path / "run"
     result = subprocess.run(
         [sys.executable, "-m", "rover_sim", "run", "--strategy", "plugin_pkg.walk:MostUncertainNeighbour",
-         "--samples", "12", "--out", str(out), "--quiet"],
+         "--samples", "12", "--out", str(out), "--quiet", "--no-render"],
         capture_output=True, text=True, cwd=tmp_path, timeout=600,
         env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)},
     )  # fmt: skip
