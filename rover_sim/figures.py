@@ -596,24 +596,17 @@ def _trajectory_figure(
         ]
         missed = ~run.reached
         if missed.any():
-            ax.scatter(
-                run.planned_xy[missed, 0],
-                run.planned_xy[missed, 1],
-                marker="x",
-                s=70,
-                color="black",
-                linewidths=2.2,
-                zorder=5,
-            )
-            ax.scatter(
-                run.planned_xy[missed, 0],
-                run.planned_xy[missed, 1],
-                marker="x",
-                s=70,
-                color="yellow",
-                linewidths=1.0,
-                zorder=6,
-            )
+            # A yellow cross over a wider black one: visible on light and dark ground alike.
+            for colour, width, layer in (("black", 2.2, 5), ("yellow", 1.0, 6)):
+                ax.scatter(
+                    run.planned_xy[missed, 0],
+                    run.planned_xy[missed, 1],
+                    marker="x",
+                    s=70,
+                    color=colour,
+                    linewidths=width,
+                    zorder=layer,
+                )
             handles.append(
                 Line2D(
                     [],
