@@ -304,6 +304,31 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from rover_sim.campaign import campaign_table, load_campaign, run_campaign
+
+    trials = load_campaign(args.config)
+    out = Path(args.out)
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        outcome = run_campaign(trials, out, workers=args.workers, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(
+            f"rover-sim: campaign interrupted; finished trials are in {out / 'trials'}; "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"{len(trials)} trials: {len(outcome['finished'])} run now, {len(outcome['skipped'])} already finished, "
+        f"{len(outcome['failed'])} failed now, {len(outcome['earlier_failed'])} failed earlier "
+        f"(see {out / 'trials'}/*.failed.json)"
+    )
+    print(campaign_table(trials, out))
+    return 0 if not outcome["failed"] else 1
+
+
 def _report(args: argparse.Namespace) -> int:
     from rover_sim.report import write_report
 
@@ -401,6 +426,14 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_options(comparison, single=False)
     comparison.add_argument("--out", required=True, metavar="DIR")
     comparison.set_defaults(handler=_compare)
+    campaign = commands.add_parser(
+        "campaign", help="run a TOML campaign of trials in worker processes, resumably"
+    )
+    campaign.add_argument("config", metavar="CONFIG.toml")
+    campaign.add_argument("--out", required=True, metavar="DIR")
+    campaign.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    campaign.add_argument("--quiet", action="store_true", help="no progress bar")
+    campaign.set_defaults(handler=_campaign)
     report = commands.add_parser("report", help="rebuild a run's metrics and figures from its run.mcap")
     report.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `rover-sim run`")
     report.set_defaults(handler=_report)
