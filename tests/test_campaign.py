@@ -112,3 +112,41 @@ def test_a_missing_campaign_file_is_a_clear_error(tmp_path):
 def test_the_shipped_smoke_campaign_loads():
     trials = load_campaign(Path(__file__).resolve().parents[1] / "scripts" / "campaigns" / "smoke.toml")
     assert len(trials) == 16 and all(t.config.mode == "grid" for t in trials)
+
+
+def test_a_campaign_killed_with_sigkill_resumes_to_the_same_results(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = tmp_path / "campaign.toml"
+    config.write_text(
+        "mode = 'grid'\nsamples = 14\nrender = false\nterrains = ['parabola']\nmodels = ['gp']\n"
+        "seeds = [0, 1, 2, 3]\n[[strategies]]\nname = 'snake'\n[[strategies]]\nname = 'active'\n"
+    )
+    command = [sys.executable, "-m", "rover_sim", "campaign", str(config), "--workers", "2", "--quiet"]
+    killed = tmp_path / "killed"
+    process = subprocess.Popen([*command, "--out", str(killed)], start_new_session=True)
+    trials_dir = killed / "trials"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not list(trials_dir.glob("*/metrics.json")):
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGKILL)  # the campaign and its workers, mid-way
+    process.wait()
+    before = {p.parent.name: p.stat().st_mtime_ns for p in trials_dir.glob("*/metrics.json")}
+    assert 0 < len(before) < 8, "the kill should land mid-way"
+    assert subprocess.run([*command, "--out", str(killed)], capture_output=True, timeout=600).returncode == 0
+    after = {p.parent.name: p.stat().st_mtime_ns for p in trials_dir.glob("*/metrics.json")}
+    assert len(after) == 8 and not list(trials_dir.glob("*.partial"))
+    assert all(after[name] == stamp for name, stamp in before.items()), "a finished trial ran twice"
+    clean = tmp_path / "clean"
+    assert subprocess.run([*command, "--out", str(clean)], capture_output=True, timeout=600).returncode == 0
+    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+    for name in after:
+        resumed = json.loads((trials_dir / name / "metrics.json").read_text())
+        reference = json.loads((clean / "trials" / name / "metrics.json").read_text())
+        assert {k: v for k, v in resumed.items() if k not in timing} == {
+            k: v for k, v in reference.items() if k not in timing
+        }, name
