@@ -120,12 +120,6 @@ class PhysicsMover:
         )
         model, data = self.scene.model, self.scene.data
         self._wheel_qpos = np.array([model.jnt_qposadr[self._joint(f"wheel_{n}")] for n in WHEEL_NAMES])
-        self._suspension_qpos = np.array(
-            [
-                model.jnt_qposadr[self._joint(n)]
-                for n in ("rocker_left", "rocker_right", "bogie_left", "bogie_right")
-            ]
-        )
         self._left = np.array(["left" in n for n in WHEEL_NAMES])
         self._steer_qpos = np.array([model.jnt_qposadr[self._joint(f"steer_{n}")] for n in STEER_NAMES])
         self._wheel_xy = self.rover.wheel_positions_m()
