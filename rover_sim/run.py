@@ -387,14 +387,15 @@ def execute(
         strategy_options=dict(strategy.options()) if hasattr(strategy, "options") else {},
     )
     if out is not None:
-        write_npz_atomic(out / "prediction.npz", **_prediction_arrays(terrain, result))
+        prediction = _prediction_arrays(terrain, result)
+        write_npz_atomic(out / "prediction.npz", **prediction)
         if config.render and record:
             from rover_sim.figures import run_figures
 
-            track = None if recorder is None or recorder.track_xy is None else recorder.track_xy
+            track = None if recorder is None else recorder.track_xy
             run_figures(
                 document,
-                _prediction_arrays(terrain, result),
+                prediction,
                 out,
                 terrain_elevation=terrain.elevation,
                 track_xy=track,
