@@ -10,8 +10,6 @@ is much faster than passing a million numbers through XML.
 from __future__ import annotations
 
 import math
-import struct
-import zlib
 from dataclasses import dataclass
 
 import mujoco
@@ -34,21 +32,13 @@ OVERHEAD_FOVY_DEG = 45.0
 
 def _png(rgb: np.ndarray) -> bytes:
     """Encode (rows, cols, 3) uint8 as a PNG (row 0 at the top of the image)."""
-    rows, cols, _ = rgb.shape
-    raw = b"".join(b"\x00" + rgb[r].tobytes() for r in range(rows))
+    import io
 
-    def chunk(kind: bytes, payload: bytes) -> bytes:
-        return (
-            struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
-        )
+    from PIL import Image
 
-    header = struct.pack(">IIBBBBB", cols, rows, 8, 2, 0, 0, 0)
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(raw, 6))
-        + chunk(b"IEND", b"")
-    )
+    buffer = io.BytesIO()
+    Image.fromarray(rgb).save(buffer, format="PNG")
+    return buffer.getvalue()
 
 
 @dataclass
