@@ -558,7 +558,7 @@ def _trajectory_figure(
     if run.count:
         # Planned underneath, wider and dashed, so the driven path on top stays readable
         # where the two coincide (always, in grid mode).
-        ax.plot(
+        (planned,) = ax.plot(
             run.planned_xy[:, 0],
             run.planned_xy[:, 1],
             color="white",
@@ -570,8 +570,9 @@ def _trajectory_figure(
             markeredgecolor="white",
             markeredgewidth=1.3,
             zorder=3,
+            label="planned waypoints",
         )
-        ax.plot(
+        (driven,) = ax.plot(
             run.driven_xy[:, 0],
             run.driven_xy[:, 1],
             color="tab:red",
@@ -579,21 +580,10 @@ def _trajectory_figure(
             marker=".",
             markersize=6,
             zorder=4,
+            label="driven (samples)",
         )
-        handles += [
-            Line2D(
-                [],
-                [],
-                color="white",
-                linewidth=2.6,
-                linestyle=(0, (4, 2)),
-                marker="o",
-                markersize=7,
-                markerfacecolor="none",
-                label="planned waypoints",
-            ),
-            Line2D([], [], color="tab:red", linewidth=1.4, marker=".", label="driven (samples)"),
-        ]
+        # The legend shows the lines themselves, so its keys cannot drift from the plot.
+        handles += [planned, driven]
         missed = ~run.reached
         if missed.any():
             # A yellow cross over a wider black one: visible on light and dark ground alike.
