@@ -33,7 +33,7 @@ import sys
 import time
 import tomllib
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from rover_sim.errors import UserError
+from terrains.atomic import atomic_path
 from rover_sim.run import MODES, RunConfig
 
 __all__ = ["Trial", "load_campaign", "run_campaign", "campaign_table"]
@@ -51,6 +52,7 @@ TOP_KEYS = {
     "seed_samples", "render", "model_options", "terrain_options", "speed_limit_m_s", "world_scale",
 }  # fmt: skip
 STRATEGY_KEYS = {"name", "horizon", "stride", "options", "label"}
+BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
@@ -151,31 +153,130 @@ def load_campaign(path: str | Path) -> list[Trial]:
     return trials
 
 
-def _run_trial(trial: Trial, trials_dir: str, threads: int) -> tuple[str, str | None]:
-    """Worker: run one trial into its partial folder, then rename it. Returns (id, error)."""
+def _execute_trial(trial: Trial, folder: Path, threads: int) -> dict[str, Any] | None:
+    """Run one trial into ``folder``; returns None, or the failure record if it raised."""
     import torch
 
     from rover_sim.run import execute
 
     torch.set_num_threads(threads)
-    final = Path(trials_dir) / trial.id
-    partial = final.with_name(final.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
+    shutil.rmtree(folder, ignore_errors=True)
     try:
-        execute(trial.config, partial, overwrite=True)
+        execute(trial.config, folder, overwrite=True)
     except Exception as error:  # noqa: BLE001 - a failed trial is an outcome of the campaign
-        record = {
+        shutil.rmtree(folder, ignore_errors=True)
+        return {
             "id": trial.id,
             "config": dataclasses.asdict(trial.config),
             "error": f"{type(error).__name__}: {error}",
             "traceback": traceback.format_exc(),
         }
-        failed = final.with_name(final.name + ".failed.json")
-        failed.write_text(json.dumps(record, indent=1, default=str) + "\n")
-        shutil.rmtree(partial, ignore_errors=True)
+    return None
+
+
+def _record_failure(trials_dir: Path, record: dict[str, Any]) -> None:
+    with atomic_path(trials_dir / f"{record['id']}.failed.json") as tmp:
+        tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
+
+
+def _run_trial(trial: Trial, trials_dir: str, threads: int) -> tuple[str, str | None]:
+    """Local worker: run one trial into its partial folder, then rename it. Returns (id, error)."""
+    final = Path(trials_dir) / trial.id
+    partial = final.with_name(final.name + ".partial")
+    record = _execute_trial(trial, partial, threads)
+    if record is not None:
+        _record_failure(Path(trials_dir), record)
         return trial.id, record["error"]
     os.replace(partial, final)
     return trial.id, None
+
+
+def _run_trial_detached(trial: Trial, threads: int) -> tuple[str, dict[str, bytes] | None, dict[str, Any] | None]:
+    """Ray task: run one trial in a scratch folder on whichever node runs it and return its
+    files as bytes, so that the cluster needs no file system shared with the driver."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="rover-sim-trial-") as scratch:
+        folder = Path(scratch) / trial.id
+        record = _execute_trial(trial, folder, threads)
+        if record is not None:
+            return trial.id, None, record
+        files = {
+            path.relative_to(folder).as_posix(): path.read_bytes() for path in folder.rglob("*") if path.is_file()
+        }
+        return trial.id, files, None
+
+
+def _land_files(trials_dir: Path, trial_id: str, files: dict[str, bytes]) -> None:
+    """Write a trial's files into its partial folder, then rename it into place."""
+    final = trials_dir / trial_id
+    partial = final.with_name(final.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    for name, data in files.items():
+        if Path(name).is_absolute() or ".." in Path(name).parts:
+            raise RuntimeError(f"trial {trial_id} returned a file outside its folder: {name!r}")
+        target = partial / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+    os.replace(partial, final)
+
+
+def _local_results(pending: list[Trial], trials_dir: Path, workers: int, threads: int) -> Iterator[tuple[str, str | None]]:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(_run_trial, trial, str(trials_dir), threads) for trial in pending]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+def _check_reachable(address: str) -> None:
+    """Fail fast on a ``host:port`` nobody listens on (``ray.init`` would retry for minutes)."""
+    import socket
+
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto", or a form Ray resolves itself
+    try:
+        socket.create_connection((host, int(port)), timeout=10).close()
+    except OSError as error:
+        raise UserError(
+            f"cannot connect to a Ray cluster at {address!r} ({error.strerror or error}); start one with "
+            "`ray start --head` and pass its address with --ray-address"
+        ) from None
+
+
+def _ray_results(pending: list[Trial], trials_dir: Path, address: str | None) -> Iterator[tuple[str, str | None]]:
+    try:
+        import ray
+    except ImportError:
+        raise UserError(
+            "the ray backend needs Ray: pip install 'rover-sim[ray]' (or pip install ray)"
+        ) from None
+    address = address or os.environ.get("RAY_ADDRESS") or "auto"
+    _check_reachable(address)
+    try:
+        ray.init(address=address, log_to_driver=False, logging_level="ERROR")
+    except (ConnectionError, RuntimeError, ValueError) as error:
+        raise UserError(
+            f"cannot connect to a Ray cluster at {address!r} ({error}); start one with "
+            "`ray start --head` and pass its address with --ray-address"
+        ) from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=1)(_run_trial_detached)
+        waiting = [task.remote(trial, 1) for trial in pending]
+        while waiting:
+            done, waiting = ray.wait(waiting, num_returns=1)
+            try:
+                trial_id, files, record = ray.get(done[0])
+            except ray.exceptions.RayError as error:  # the task's worker or node died twice
+                raise RuntimeError(f"a Ray task was lost: {error}") from error
+            if record is not None:
+                _record_failure(trials_dir, record)
+                yield trial_id, record["error"]
+            else:
+                _land_files(trials_dir, trial_id, files or {})
+                yield trial_id, None
+    finally:
+        ray.shutdown()
 
 
 def run_campaign(
@@ -183,14 +284,22 @@ def run_campaign(
     out: Path,
     *,
     workers: int | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
     progress: bool = True,
     on_result: Callable[[str, str | None], None] | None = None,
 ) -> dict[str, list[str]]:
     """Run the trials not yet finished or failed; returns ids by outcome.
 
-    Workers are separate processes (spawned, so no GL or torch state is inherited), one
-    per core by default, each with one torch thread so that they do not oversubscribe.
+    ``backend="local"``: worker processes (spawned, so no GL or torch state is inherited),
+    one per core by default, each with its share of the cores as torch threads so that they
+    do not oversubscribe. ``backend="ray"``: one Ray task per trial on the cluster at
+    ``ray_address`` (default ``$RAY_ADDRESS`` or the local head), one core and one torch
+    thread each; the files come back to this process, which lands them as the local backend
+    does, so a re-run resumes the same way whichever backend ran before.
     """
+    if backend not in BACKENDS:
+        raise UserError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise UserError(f"workers must be >= 1, got {workers}")
@@ -205,17 +314,20 @@ def run_campaign(
             outcome["earlier_failed"].append(trial.id)
         else:
             pending.append(trial)
-    threads = max(1, (os.cpu_count() or 1) // workers)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(pending), desc="campaign", unit="trial", file=sys.stderr, mininterval=1.0)
     started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(_run_trial, trial, str(trials_dir), threads) for trial in pending]
-        for future in as_completed(futures):
-            trial_id, error = future.result()
+    if not pending:
+        results: Iterator[tuple[str, str | None]] = iter(())
+    elif backend == "ray":
+        results = _ray_results(pending, trials_dir, ray_address)
+    else:
+        results = _local_results(pending, trials_dir, workers, max(1, (os.cpu_count() or 1) // workers))
+    try:
+        for trial_id, error in results:
             outcome["failed" if error else "finished"].append(trial_id)
             if on_result is not None:
                 on_result(trial_id, error)
@@ -226,8 +338,9 @@ def run_campaign(
                     refresh=False,
                 )
                 bar.update(1)
-    if bar is not None:
-        bar.close()
+    finally:
+        if bar is not None:
+            bar.close()
     outcome["wall_seconds"] = [f"{time.perf_counter() - started:.1f}"]
     return outcome
 

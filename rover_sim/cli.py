@@ -312,7 +312,14 @@ def _campaign(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers must be >= 1, got {args.workers}")
     try:
-        outcome = run_campaign(trials, out, workers=args.workers, progress=not args.quiet)
+        outcome = run_campaign(
+            trials,
+            out,
+            workers=args.workers,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            progress=not args.quiet,
+        )
     except KeyboardInterrupt:
         print(
             f"rover-sim: campaign interrupted; finished trials are in {out / 'trials'}; "
@@ -432,6 +439,12 @@ def _parser() -> argparse.ArgumentParser:
     campaign.add_argument("config", metavar="CONFIG.toml")
     campaign.add_argument("--out", required=True, metavar="DIR")
     campaign.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    campaign.add_argument(
+        "--backend", choices=("local", "ray"), default="local", help="local worker processes (default) or Ray"
+    )
+    campaign.add_argument(
+        "--ray-address", metavar="ADDR", help="Ray cluster to use (default: $RAY_ADDRESS, else the local head)"
+    )
     campaign.add_argument("--quiet", action="store_true", help="no progress bar")
     campaign.set_defaults(handler=_campaign)
     report = commands.add_parser("report", help="rebuild a run's metrics and figures from its run.mcap")

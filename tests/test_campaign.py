@@ -150,3 +150,87 @@ def test_a_campaign_killed_with_sigkill_resumes_to_the_same_results(tmp_path):
         assert {k: v for k, v in resumed.items() if k not in timing} == {
             k: v for k, v in reference.items() if k not in timing
         }, name
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture()
+def ray_head(tmp_path_factory, monkeypatch):
+    """A real single-node Ray cluster on 127.0.0.1, with its own token and temp folder."""
+    import os
+    import secrets
+    import shutil
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import tempfile
+    import time
+
+    import ray  # noqa: F401 - the test extra installs it; fail loudly if it is missing
+
+    home = Path(tempfile.mkdtemp(prefix="rs-ray-", dir="/tmp"))  # Ray's socket paths must stay short
+    token = home / "token"
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
+    port = _free_port()
+    ray_cli = Path(sys.executable).with_name("ray")
+    process = subprocess.Popen(
+        [str(ray_cli), "start", "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={port}",
+         "--num-cpus=2", "--include-dashboard=false", f"--temp-dir={home / 'tmp'}", "--disable-usage-stats"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=dict(os.environ),
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while True:
+        assert process.poll() is None, "ray start --head exited"
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            assert time.monotonic() < deadline, "the Ray head did not open its port in 120 s"
+            time.sleep(0.5)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+        shutil.rmtree(home, ignore_errors=True)
+
+
+def test_the_ray_backend_on_a_real_local_head_gives_the_local_backends_results(tmp_path, campaign, ray_head):
+    trials = load_campaign(campaign)
+    on_ray = run_campaign(trials, tmp_path / "ray", backend="ray", ray_address=ray_head, progress=False)
+    assert sorted(on_ray["finished"]) == ["parabola-gp-snake-seed0", "parabola-gp-snake-seed1"]
+    assert sorted(on_ray["failed"]) == ["parabola-gp-broken-seed0", "parabola-gp-broken-seed1"]
+    failure = json.loads((tmp_path / "ray" / "trials" / "parabola-gp-broken-seed1.failed.json").read_text())
+    assert "this strategy always fails" in failure["error"]
+    local = run_campaign(trials, tmp_path / "local", workers=2, progress=False)
+    assert sorted(local["finished"]) == sorted(on_ray["finished"])
+    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+    for name in on_ray["finished"]:
+        files = sorted(p.name for p in (tmp_path / "ray" / "trials" / name).iterdir())
+        assert files == sorted(p.name for p in (tmp_path / "local" / "trials" / name).iterdir())
+        remote = json.loads((tmp_path / "ray" / "trials" / name / "metrics.json").read_text())
+        here = json.loads((tmp_path / "local" / "trials" / name / "metrics.json").read_text())
+        assert {k: v for k, v in remote.items() if k not in timing} == {
+            k: v for k, v in here.items() if k not in timing
+        }, name
+    # A re-run on Ray skips what is done, whichever backend did it.
+    again = run_campaign(trials, tmp_path / "local", backend="ray", ray_address=ray_head, progress=False)
+    assert sorted(again["skipped"]) == sorted(local["finished"]) and not again["finished"]
+
+
+def test_an_unreachable_ray_cluster_is_a_clear_error(tmp_path, campaign):
+    with pytest.raises(UserError, match="cannot connect to a Ray cluster"):
+        run_campaign(load_campaign(campaign), tmp_path / "out", backend="ray",
+                     ray_address=f"127.0.0.1:{_free_port()}", progress=False)  # fmt: skip
