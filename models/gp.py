@@ -1,9 +1,23 @@
-"""Exact Gaussian-process oracle (GPyTorch), as in the paper.
+"""Exact Gaussian-process oracle: the paper's model, with a fast fit by default.
 
 Constant mean, a scaled RBF kernel with one length scale per input dimension (ARD) and a
-Gaussian likelihood. The hyperparameters are fit by Adam (lr 0.1, 100 iterations) on the
-exact marginal log likelihood, and the model is rebuilt from scratch at every `fit` call,
-so a prediction depends only on the data of the latest fit.
+Gaussian likelihood, in GPyTorch's parametrisation (softplus-positive hyperparameters, a
+noise floor of 1e-4). Two ways to fit the hyperparameters to the exact marginal
+likelihood are offered:
+
+- ``optimizer="lbfgs"`` (default): a direct float64 Cholesky with the analytic gradient of
+  the marginal likelihood, minimised by L-BFGS with a strong-Wolfe line search, warm-started
+  from the previous fit's optimum when the data grew by a sample or two since then. Every
+  ``restart_every``-th fit, after any larger change of the data, and whenever GPyTorch's
+  initial point scores better than the warm start, a cold start from that initial point
+  runs too and the better optimum wins, so a warm start cannot trap the model for long.
+  If a factorisation fails, that fit falls back to the reference below.
+- ``optimizer="adam"``: the paper's schedule, kept for replication. GPyTorch, Adam (lr 0.1,
+  100 iterations), the model rebuilt from scratch at every `fit` call, so a prediction
+  depends only on the data of the latest fit.
+
+Both minimise the same objective (GPyTorch's negative marginal log likelihood divided by
+n, reported as ``last_loss``); ``scripts/bench.py`` compares their speed and quality.
 
 Everything runs in float64 on the CPU with Cholesky solves (never the iterative CG/Lanczos
 paths, which draw random probe vectors from torch's global RNG and are approximate), so
@@ -73,35 +87,230 @@ def _numerics(jitter: float | None) -> Iterator[None]:
                 yield
 
 
+#: The noise floor of GPyTorch's GaussianLikelihood (its GreaterThan(1e-4) constraint).
+_NOISE_FLOOR = 1e-4
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+OPTIMIZERS = ("lbfgs", "adam")
+
+
+def _softplus(x: np.ndarray) -> np.ndarray:
+    return np.logaddexp(0.0, x)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+class _Objective:
+    """GPyTorch's exact negative marginal log likelihood / n and its analytic gradient.
+
+    The parameter vector is ``[mean, raw outputscale, raw length scales (d), raw noise]``
+    in GPyTorch's raw (pre-softplus) space, so ``zeros`` is GPyTorch's initial point.
+    """
+
+    def __init__(self, X: np.ndarray, y: np.ndarray) -> None:
+        self.n, self.d = X.shape
+        self.y = torch.from_numpy(y).unsqueeze(1)
+        x = torch.from_numpy(X).T  # (d, n)
+        self.squared_gaps = (x.unsqueeze(2) - x.unsqueeze(1)).pow(2)  # (d, n, n), fixed per fit
+        self.evaluations = 0
+
+    @staticmethod
+    def unpack(theta: np.ndarray, d: int) -> tuple[float, float, np.ndarray, float]:
+        return (
+            float(theta[0]),
+            float(_softplus(theta[1])),
+            _softplus(theta[2 : 2 + d]),
+            float(_softplus(theta[2 + d]) + _NOISE_FLOOR),
+        )
+
+    def factor(self, theta: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+        """(RBF part E, Cholesky factor L, K⁻¹(y - c)), or None if K is not positive definite."""
+        _, outputscale, lengthscales, noise = self.unpack(theta, self.d)
+        weights = torch.from_numpy(-0.5 / lengthscales**2)
+        rbf = torch.exp(torch.tensordot(weights, self.squared_gaps, 1))
+        covariance = outputscale * rbf
+        covariance.diagonal().add_(noise)
+        factor, info = torch.linalg.cholesky_ex(covariance)
+        if int(info) != 0:
+            return None
+        alpha = torch.cholesky_solve(self.y - float(theta[0]), factor)
+        return rbf, factor, alpha
+
+    def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        self.evaluations += 1
+        n, d = self.n, self.d
+        factored = self.factor(theta)
+        if factored is None:
+            raise NotPSDError("the kernel matrix is not positive definite at this point")
+        rbf, factor, alpha = factored
+        residual = self.y - float(theta[0])
+        loss = (
+            0.5 * float((residual * alpha).sum()) + float(factor.diagonal().log().sum())
+        ) / n + _HALF_LOG_2PI
+        # d(loss)/dK = (K⁻¹ - α αᵀ) / 2n; each hyperparameter's dK is cheap in closed form.
+        inner = torch.cholesky_inverse(factor)
+        inner -= alpha @ alpha.T
+        _, outputscale, lengthscales, _ = self.unpack(theta, d)
+        weighted = inner * rbf
+        grad = np.empty(3 + d)
+        grad[0] = -float(alpha.sum()) / n
+        grad[1] = 0.5 * float(weighted.sum()) / n * _sigmoid(theta[1])
+        for k in range(d):
+            dk = float((weighted * self.squared_gaps[k]).sum()) * outputscale / lengthscales[k] ** 3
+            grad[2 + k] = 0.5 * dk / n * _sigmoid(theta[2 + k])
+        grad[2 + d] = 0.5 * float(inner.diagonal().sum()) / n * _sigmoid(theta[2 + d])
+        return loss, grad
+
+
+def _lbfgs(objective: _Objective, start: np.ndarray, max_iterations: int) -> tuple[np.ndarray, float]:
+    """Minimise ``objective`` from ``start`` with torch's L-BFGS (strong Wolfe line search)."""
+    theta = torch.tensor(start, dtype=torch.float64, requires_grad=True)
+    optimizer = torch.optim.LBFGS(
+        [theta], lr=1.0, max_iter=max_iterations, tolerance_grad=1e-6, tolerance_change=1e-10,
+        history_size=10, line_search_fn="strong_wolfe",
+    )  # fmt: skip
+
+    def closure() -> torch.Tensor:
+        loss, grad = objective(theta.detach().numpy())
+        theta.grad = torch.from_numpy(grad)
+        return torch.tensor(loss, dtype=torch.float64)
+
+    optimizer.step(closure)
+    best = theta.detach().numpy().copy()
+    return best, objective(best)[0]
+
+
+class _Posterior:
+    """Prediction from a direct fit: the factor and weights at the optimum."""
+
+    def __init__(self, X: np.ndarray, theta: np.ndarray, objective: _Objective) -> None:
+        factored = objective.factor(theta)
+        if factored is None:
+            raise NotPSDError("the kernel matrix is not positive definite at the optimum")
+        _, self.factor, self.alpha = factored
+        self.mean, self.outputscale, lengthscales, _ = objective.unpack(theta, objective.d)
+        self.scale = torch.from_numpy(1.0 / lengthscales)
+        self.train = torch.from_numpy(X) * self.scale
+
+    def __call__(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        test = torch.from_numpy(X) * self.scale
+        cross = self.outputscale * torch.exp(-0.5 * torch.cdist(test, self.train).pow(2))  # (m, n)
+        mean = self.mean + (cross @ self.alpha).squeeze(1)
+        half = torch.linalg.solve_triangular(self.factor, cross.T, upper=False)
+        variance = (self.outputscale - half.pow(2).sum(0)).clamp_min(0.0)
+        return mean.numpy().copy(), variance.numpy().copy()
+
+
 class GPModel(Model):
-    """Exact GP with ARD RBF kernel, hyperparameters refit from scratch at every `fit`.
+    """Exact GP with ARD RBF kernel; see the module docstring for the two optimisers.
 
     Inputs are (n, d) positions in the paper's units (roughly [-3, 3]); targets are raw
     field values (not standardised, as in the paper). After `fit`, ``last_loss`` holds the
-    training loss at the last Adam iteration: GPyTorch's negative exact marginal log
-    likelihood *divided by n*. ``last_jitter`` is the fallback Cholesky jitter that was
-    needed (None when GPyTorch's defaults sufficed).
+    training loss at the end of the fit: GPyTorch's negative exact marginal log likelihood
+    *divided by n*. ``last_jitter`` is the fallback Cholesky jitter that the reference path
+    needed (None when GPyTorch's defaults sufficed); ``last_path`` says which path fit
+    ("warm", "cold" or "adam").
     """
 
     name = "gp"
 
-    def __init__(self, *, seed: int = 0, iterations: int = 100, learning_rate: float = 0.1) -> None:
+    def __init__(
+        self,
+        *,
+        seed: int = 0,
+        optimizer: str = "lbfgs",
+        iterations: int = 100,
+        learning_rate: float = 0.1,
+        max_iterations: int = 100,
+        restart_every: int = 10,
+    ) -> None:
         self.seed = check_int("seed", seed, 0)
+        if optimizer not in OPTIMIZERS:
+            raise ModelError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
+        self.optimizer = optimizer
         self.iterations = check_int("iterations", iterations, 1)
         self.learning_rate = check_real(
             "learning_rate", learning_rate, low=0.0, high=math.inf, low_open=True, high_open=True
         )
+        self.max_iterations = check_int("max_iterations", max_iterations, 1)
+        self.restart_every = check_int("restart_every", restart_every, 1)
         self.last_loss: float = math.nan
         self.last_jitter: float | None = None
-        self._model: _ExactGP | None = None
+        self.last_path: str | None = None
+        self._model: _ExactGP | _Posterior | None = None
         self._d: int | None = None
+        self._theta: np.ndarray | None = None
+        self._fits = 0
+        self._fitted_n = -10
 
     def options(self) -> dict[str, object]:
-        return {"seed": self.seed, "iterations": self.iterations, "learning_rate": self.learning_rate}
+        if self.optimizer == "adam":
+            return {"seed": self.seed, "optimizer": "adam", "iterations": self.iterations,
+                    "learning_rate": self.learning_rate}  # fmt: skip
+        return {"seed": self.seed, "optimizer": "lbfgs", "max_iterations": self.max_iterations,
+                "restart_every": self.restart_every}  # fmt: skip
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> None:
         """Fit to (n, d) float64 inputs (paper units) and (n,) float64 raw targets, n >= 1."""
         X, y = as_training_data(X, y)
+        self._fits += 1
+        if self.optimizer == "lbfgs":
+            try:
+                self._fit_direct(X, y)
+                return
+            except NotPSDError:
+                self._theta = None  # the reference path below takes this step; restart cold next time
+        self._fit_reference(X, y)
+
+    def _fit_direct(self, X: np.ndarray, y: np.ndarray) -> None:
+        objective = _Objective(X, y)
+        cold = np.zeros(3 + X.shape[1])
+        incremental = 0 <= X.shape[0] - self._fitted_n <= 2  # a run adds one sample per fit
+        warm = (
+            self._theta
+            if incremental and self._theta is not None and self._theta.shape == cold.shape
+            else None
+        )
+        candidates: list[tuple[float, str, np.ndarray]] = []
+        if warm is not None:
+            theta, loss = _lbfgs(objective, warm, self.max_iterations)
+            candidates.append((loss, "warm", theta))
+        restart = warm is None or self._fits % self.restart_every == 0
+        if not restart and objective.factor(cold) is not None and objective(cold)[0] < objective(warm)[0]:
+            restart = True  # the data moved away from the warm start
+        if restart:
+            theta, loss = _lbfgs(objective, cold, self.max_iterations)
+            candidates.append((loss, "cold", theta))
+        finite = [c for c in candidates if math.isfinite(c[0])]
+        if not finite:
+            raise NotPSDError("no finite optimum")
+        loss, path, theta = min(finite, key=lambda c: c[0])
+        self._model, self._d = _Posterior(X, theta, objective), X.shape[1]
+        self._theta, self._fitted_n = theta, X.shape[0]
+        self.last_loss, self.last_jitter, self.last_path = loss, None, path
+
+    def hyperparameters(self) -> dict[str, object]:
+        """The fitted mean, outputscale, length scales and noise variance (after `fit`)."""
+        if self._model is None or self._d is None:
+            raise ModelError("hyperparameters asked for before fit")
+        if isinstance(self._model, _Posterior):
+            mean, outputscale, lengthscales, noise = _Objective.unpack(self._theta, self._d)
+            return {
+                "mean": mean,
+                "outputscale": outputscale,
+                "lengthscales": lengthscales.tolist(),
+                "noise": noise,
+            }
+        model = self._model
+        return {
+            "mean": float(model.mean_module.constant.detach()),
+            "outputscale": float(model.covar_module.outputscale.detach()),
+            "lengthscales": model.covar_module.base_kernel.lengthscale.detach().numpy().ravel().tolist(),
+            "noise": float(model.likelihood.noise.detach()),
+        }
+
+    def _fit_reference(self, X: np.ndarray, y: np.ndarray) -> None:
         train_x = torch.from_numpy(X)
         train_y = torch.from_numpy(y)
         failure: Exception | None = None
@@ -112,7 +321,7 @@ class GPModel(Model):
                 failure = error
                 continue
             self._model, self._d = model, X.shape[1]
-            self.last_loss, self.last_jitter = loss, jitter
+            self.last_loss, self.last_jitter, self.last_path = loss, jitter, "adam"
             return
         # The previous fit (if any) is dropped: predicting from stale data would mislead.
         self._model, self._d = None, None
@@ -161,6 +370,8 @@ class GPModel(Model):
         X = as_inputs(X, "prediction", self._d)
         if X.shape[0] == 0:
             return np.zeros(0), np.zeros(0)
+        if isinstance(self._model, _Posterior):
+            return self._model(X)
         test_x = torch.from_numpy(X)
         with torch.no_grad(), _numerics(self.last_jitter):
             posterior = self._model(test_x)  # latent f, not likelihood(f): no noise

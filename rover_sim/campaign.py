@@ -15,11 +15,16 @@ A campaign file names terrains × models × strategies × seeds and the run opti
     name = "active"
     horizon = "nn"
 
+A terrain entry can also be a table with its own label, noise and terrain options::
+
+    terrains = ["parabola", { name = "parabola", label = "parabola-noisy", noise_variance = 0.02 }]
+
 Each trial runs in its own folder ``OUT/trials/<id>.partial`` and is renamed to
 ``OUT/trials/<id>`` only when it has finished, so a folder without the suffix is a finished
 trial. Re-running the same command skips finished trials, throws away partial ones (a
 trial killed mid-way) and runs them again. A trial that raises is recorded in
-``OUT/trials/<id>.failed.json`` with its error, and the others go on.
+``OUT/trials/<id>.failed.json`` with its error, and the others go on. ``OUT/campaign.json``
+lists the trials with their environment and strategy labels, for `rover-sim report`.
 """
 
 from __future__ import annotations
@@ -41,10 +46,10 @@ from pathlib import Path
 from typing import Any
 
 from rover_sim.errors import UserError
+from rover_sim.run import MODES, RunConfig, write_json_atomic
 from terrains.atomic import atomic_path
-from rover_sim.run import MODES, RunConfig
 
-__all__ = ["Trial", "load_campaign", "run_campaign", "campaign_table"]
+__all__ = ["Trial", "load_campaign", "select", "run_campaign", "campaign_table"]
 
 #: Keys of the campaign file and of each ``[[strategies]]`` entry.
 TOP_KEYS = {
@@ -52,25 +57,85 @@ TOP_KEYS = {
     "seed_samples", "render", "model_options", "terrain_options", "speed_limit_m_s", "world_scale",
 }  # fmt: skip
 STRATEGY_KEYS = {"name", "horizon", "stride", "options", "label"}
+TERRAIN_KEYS = {"name", "label", "noise_variance", "options"}
+#: What ``--only KEY=V1,V2`` can select on.
+FILTER_KEYS = ("terrains", "models", "strategies", "seeds")
 BACKENDS = ("local", "ray")
 
 
 @dataclass(frozen=True)
 class Trial:
-    """One run of a campaign: an identifier and the run's configuration."""
+    """One run of a campaign: an identifier, the run's configuration, and the labels that
+    name its place in the campaign (environment, model, strategy, seed)."""
 
     id: str
     config: RunConfig
+    environment: str = ""
+    strategy_label: str = ""
+
+    def matches(self, selection: dict[str, set[str]]) -> bool:
+        """Whether this trial is in ``selection`` (see `select`)."""
+        values = {"terrains": self.environment, "models": self.config.model,
+                  "strategies": self.strategy_label, "seeds": str(self.config.seed)}  # fmt: skip
+        return all(values[key] in wanted for key, wanted in selection.items())
 
 
-def _list(document: dict[str, Any], key: str, kind: type, path: Path) -> list[Any]:
+def select(trials: list[Trial], only: list[str]) -> list[Trial]:
+    """The trials that ``--only KEY=V1,V2`` filters keep (all of them when ``only`` is empty).
+
+    KEY is one of terrains (the entry's label), models, strategies (the entry's label) or
+    seeds; several filters all apply.
+    """
+    selection: dict[str, set[str]] = {}
+    for item in only:
+        key, sep, values = item.partition("=")
+        if not sep or key not in FILTER_KEYS or not values:
+            raise UserError(f"--only takes KEY=V1,V2 with KEY one of {', '.join(FILTER_KEYS)}, got {item!r}")
+        selection[key] = {v.strip() for v in values.split(",") if v.strip()}
+    chosen = [trial for trial in trials if trial.matches(selection)]
+    if trials and not chosen:
+        raise UserError(f"--only {' '.join(only)} selects none of the campaign's {len(trials)} trials")
+    return chosen
+
+
+def _list(document: dict[str, Any], key: str, kind: type | tuple[type, ...], path: Path) -> list[Any]:
     value = document.get(key)
     if not isinstance(value, list) or not value:
         raise UserError(f"{path}: {key!r} must be a non-empty list, got {value!r}")
     for item in value:
         if not isinstance(item, kind) or isinstance(item, bool):
-            raise UserError(f"{path}: every entry of {key!r} must be a {kind.__name__}, got {item!r}")
+            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+            raise UserError(f"{path}: every entry of {key!r} must be a {names}, got {item!r}")
     return value
+
+
+def _terrain_entry(
+    entry: str | dict[str, Any], path: Path
+) -> tuple[str, str, dict[str, Any], dict[str, Any]]:
+    """(label, terrain name, terrain options, run settings) for one entry of ``terrains``."""
+    if isinstance(entry, str):
+        return entry, entry, {}, {}
+    extra = sorted(set(entry) - TERRAIN_KEYS)
+    if extra:
+        raise UserError(
+            f"{path}: unknown terrain key {extra[0]!r}; accepted: {', '.join(sorted(TERRAIN_KEYS))}"
+        )
+    name = entry.get("name")
+    if not isinstance(name, str):
+        raise UserError(f"{path}: every terrain table needs a name, got {entry!r}")
+    options = entry.get("options", {})
+    if not isinstance(options, dict):
+        raise UserError(f"{path}: terrain {name!r}: 'options' must be a table, got {options!r}")
+    settings: dict[str, Any] = {}
+    if "noise_variance" in entry:
+        noise = entry["noise_variance"]
+        if not isinstance(noise, (int, float)) or isinstance(noise, bool):
+            raise UserError(f"{path}: terrain {name!r}: noise_variance must be a number, got {noise!r}")
+        settings["noise_variance"] = noise
+    label = entry.get("label", name)
+    if not isinstance(label, str) or not label:
+        raise UserError(f"{path}: terrain {name!r}: label must be a non-empty string, got {label!r}")
+    return label, name, dict(options), settings
 
 
 def load_campaign(path: str | Path) -> list[Trial]:
@@ -91,7 +156,9 @@ def load_campaign(path: str | Path) -> list[Trial]:
     unknown = sorted(set(document) - TOP_KEYS)
     if unknown:
         raise UserError(f"{path}: unknown key {unknown[0]!r}; accepted: {', '.join(sorted(TOP_KEYS))}")
-    terrains = _list(document, "terrains", str, path)
+    terrains = [_terrain_entry(entry, path) for entry in _list(document, "terrains", (str, dict), path)]
+    if len({label for label, *_ in terrains}) != len(terrains):
+        raise UserError(f"{path}: two terrains share a label; give one a 'label'")
     models = _list(document, "models", str, path)
     seeds = _list(document, "seeds", int, path)
     if any(seed < 0 for seed in seeds):
@@ -129,7 +196,7 @@ def load_campaign(path: str | Path) -> list[Trial]:
         if label in labels:
             raise UserError(f"{path}: two strategies are both labelled {label!r}; give one a 'label'")
         labels.add(label)
-        for terrain in terrains:
+        for environment, terrain, terrain_options, settings in terrains:
             for model in models:
                 for seed in seeds:
                     config = RunConfig(
@@ -141,15 +208,18 @@ def load_campaign(path: str | Path) -> list[Trial]:
                         strategy_options=dict(entry.get("options", {})),
                         seed=seed,
                         model_options=dict(document.get("model_options", {}).get(model, {})),
-                        terrain_options=dict(document.get("terrain_options", {}).get(terrain, {})),
-                        **shared,
+                        terrain_options={
+                            **document.get("terrain_options", {}).get(terrain, {}),
+                            **terrain_options,
+                        },
+                        **{**shared, **settings},
                     )
                     try:
                         config.validate()
                     except UserError as error:
                         raise UserError(f"{path}: {error}") from None
-                    name = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{terrain}-{model}-{label}-seed{seed}")
-                    trials.append(Trial(name, config))
+                    name = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{environment}-{model}-{label}-seed{seed}")
+                    trials.append(Trial(name, config, environment, label))
     return trials
 
 
@@ -191,7 +261,9 @@ def _run_trial(trial: Trial, trials_dir: str, threads: int) -> tuple[str, str | 
     return trial.id, None
 
 
-def _run_trial_detached(trial: Trial, threads: int) -> tuple[str, dict[str, bytes] | None, dict[str, Any] | None]:
+def _run_trial_detached(
+    trial: Trial, threads: int
+) -> tuple[str, dict[str, bytes] | None, dict[str, Any] | None]:
     """Ray task: run one trial in a scratch folder on whichever node runs it and return its
     files as bytes, so that the cluster needs no file system shared with the driver."""
     import tempfile
@@ -202,7 +274,9 @@ def _run_trial_detached(trial: Trial, threads: int) -> tuple[str, dict[str, byte
         if record is not None:
             return trial.id, None, record
         files = {
-            path.relative_to(folder).as_posix(): path.read_bytes() for path in folder.rglob("*") if path.is_file()
+            path.relative_to(folder).as_posix(): path.read_bytes()
+            for path in folder.rglob("*")
+            if path.is_file()
         }
         return trial.id, files, None
 
@@ -221,7 +295,9 @@ def _land_files(trials_dir: Path, trial_id: str, files: dict[str, bytes]) -> Non
     os.replace(partial, final)
 
 
-def _local_results(pending: list[Trial], trials_dir: Path, workers: int, threads: int) -> Iterator[tuple[str, str | None]]:
+def _local_results(
+    pending: list[Trial], trials_dir: Path, workers: int, threads: int
+) -> Iterator[tuple[str, str | None]]:
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         futures = [pool.submit(_run_trial, trial, str(trials_dir), threads) for trial in pending]
         for future in as_completed(futures):
@@ -244,7 +320,9 @@ def _check_reachable(address: str) -> None:
         ) from None
 
 
-def _ray_results(pending: list[Trial], trials_dir: Path, address: str | None) -> Iterator[tuple[str, str | None]]:
+def _ray_results(
+    pending: list[Trial], trials_dir: Path, address: str | None
+) -> Iterator[tuple[str, str | None]]:
     try:
         import ray
     except ImportError:
@@ -305,6 +383,7 @@ def run_campaign(
         raise UserError(f"workers must be >= 1, got {workers}")
     trials_dir = out / "trials"
     trials_dir.mkdir(parents=True, exist_ok=True)
+    write_manifest(trials, out)
     outcome: dict[str, list[str]] = {"skipped": [], "finished": [], "failed": [], "earlier_failed": []}
     pending = []
     for trial in trials:
@@ -345,17 +424,34 @@ def run_campaign(
     return outcome
 
 
+def write_manifest(trials: list[Trial], out: Path) -> None:
+    """Add ``trials`` to ``OUT/campaign.json`` (kept from earlier runs into the same folder)."""
+    path = out / "campaign.json"
+    entries: dict[str, dict[str, Any]] = {}
+    if path.exists():
+        try:
+            entries = {e["id"]: e for e in json.loads(path.read_text())["trials"]}
+        except (ValueError, KeyError, TypeError):
+            entries = {}  # unreadable: rebuilt from this campaign's trials
+    for trial in trials:
+        entries[trial.id] = {"id": trial.id, "environment": trial.environment, "model": trial.config.model,
+                             "strategy": trial.strategy_label, "seed": trial.config.seed}  # fmt: skip
+    write_json_atomic(path, {"trials": list(entries.values())})
+
+
 def campaign_table(trials: list[Trial], out: Path) -> str:
     """The summary table over the finished trials, also written to ``OUT/campaign.md``."""
     from rover_sim.tables import markdown_table, summarise
 
-    documents = []
+    documents, environments = [], {}
     for trial in trials:
         path = out / "trials" / trial.id / "metrics.json"
         if path.exists():
-            documents.append(json.loads(path.read_text()))
+            document = json.loads(path.read_text())
+            documents.append(document)
+            environments[id(document)] = trial.environment
     if not documents:
         return "no finished trials"
-    text = markdown_table(summarise(documents))
+    text = markdown_table(summarise(documents, environment=lambda d: environments[id(d)]))
     (out / "campaign.md").write_text(text + "\n")
     return text

@@ -305,9 +305,9 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
-    from rover_sim.campaign import campaign_table, load_campaign, run_campaign
+    from rover_sim.campaign import campaign_table, load_campaign, run_campaign, select
 
-    trials = load_campaign(args.config)
+    trials = select(load_campaign(args.config), args.only or [])
     out = Path(args.out)
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers must be >= 1, got {args.workers}")
@@ -339,6 +339,19 @@ def _campaign(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from rover_sim.report import write_report
 
+    if not (Path(args.run_dir) / "run.mcap").exists() and Path(args.run_dir).is_dir():
+        from rover_sim.campaign_report import write_campaign_report
+
+        written = write_campaign_report(args.run_dir)
+        print(written["summary_md"].read_text().split("\n## Figures")[0].rstrip())
+        for path in [
+            written["summary_md"],
+            written["summary_csv"],
+            written["trials_csv"],
+            *written["figures"],
+        ]:
+            print(f"  wrote {path}")
+        return 0
     out, log, document = write_report(args.run_dir)
     total = log.total_samples
     if log.complete:
@@ -443,12 +456,27 @@ def _parser() -> argparse.ArgumentParser:
         "--backend", choices=("local", "ray"), default="local", help="local worker processes (default) or Ray"
     )
     campaign.add_argument(
-        "--ray-address", metavar="ADDR", help="Ray cluster to use (default: $RAY_ADDRESS, else the local head)"
+        "--ray-address",
+        metavar="ADDR",
+        help="Ray cluster to use (default: $RAY_ADDRESS, else the local head)",
+    )
+    campaign.add_argument(
+        "--only",
+        action="append",
+        metavar="KEY=V1,V2",
+        help="run a subset: KEY is terrains, models, strategies (their labels) or seeds; repeatable",
     )
     campaign.add_argument("--quiet", action="store_true", help="no progress bar")
     campaign.set_defaults(handler=_campaign)
-    report = commands.add_parser("report", help="rebuild a run's metrics and figures from its run.mcap")
-    report.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `rover-sim run`")
+    report = commands.add_parser(
+        "report",
+        help="a run's metrics and figures from its run.mcap, or a campaign's Figures 8-13 and tables",
+    )
+    report.add_argument(
+        "run_dir",
+        metavar="DIR",
+        help="a run folder (`rover-sim run`), or a campaign's or comparison's --out folder",
+    )
     report.set_defaults(handler=_report)
     terrain = commands.add_parser("terrain", help="terrain tools")
     terrain_commands = terrain.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")

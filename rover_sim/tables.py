@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["strategy_label", "summarise", "markdown_table", "mean_sd"]
+__all__ = ["strategy_label", "environment_label", "summarise", "markdown_table", "mean_sd"]
 
 
 def strategy_label(document: dict[str, Any]) -> str:
@@ -20,6 +20,11 @@ def strategy_label(document: dict[str, Any]) -> str:
     if name in ("snake", "spiral"):
         return f"SB {name}"
     return name.rpartition(":")[2]  # a plugin: its class name
+
+
+def environment_label(document: dict[str, Any]) -> str:
+    """A run's environment as the paper names them: the terrain, "noisy" when it had noise."""
+    return document["terrain"] + (" noisy" if document.get("noise_variance") else "")
 
 
 def mean_sd(values: Sequence[float | None], digits: int = 3) -> str:
@@ -34,9 +39,10 @@ def summarise(
     documents: Sequence[dict[str, Any]],
     *,
     label: Callable[[dict[str, Any]], str] = strategy_label,
+    environment: Callable[[dict[str, Any]], str] = environment_label,
     order: Sequence[str] = (),
 ) -> list[dict[str, Any]]:
-    """One row per terrain × model × strategy label, holding every trial's value per metric.
+    """One row per environment × model × strategy label, holding every trial's value per metric.
 
     Distances and the minimum-location error are in the paper's units (metres divided by
     the terrain's metres per unit). Convergence metrics cover converged trials only.
@@ -44,7 +50,7 @@ def summarise(
     """
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for document in documents:
-        groups.setdefault((document["terrain"], document["model"], label(document)), []).append(document)
+        groups.setdefault((environment(document), document["model"], label(document)), []).append(document)
 
     def sort_key(key: tuple[str, str, str]) -> tuple[Any, ...]:
         terrain, model, name = key

@@ -234,3 +234,119 @@ def test_an_unreachable_ray_cluster_is_a_clear_error(tmp_path, campaign):
     with pytest.raises(UserError, match="cannot connect to a Ray cluster"):
         run_campaign(load_campaign(campaign), tmp_path / "out", backend="ray",
                      ray_address=f"127.0.0.1:{_free_port()}", progress=False)  # fmt: skip
+
+
+def test_terrain_tables_give_each_environment_its_noise_and_options(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "mode = 'grid'\nmodels = ['gp']\nseeds = [0]\nterrains = ['parabola', "
+        "{ name = 'parabola', label = 'parabola-noisy', noise_variance = 0.02 }, "
+        "{ name = 'lunar-3km', options = { world_scale = 0.1 } }]\n[[strategies]]\nname = 'snake'\n"
+    )
+    trials = {t.id: t for t in load_campaign(path)}
+    assert sorted(trials) == [
+        "lunar-3km-gp-snake-seed0",
+        "parabola-gp-snake-seed0",
+        "parabola-noisy-gp-snake-seed0",
+    ]
+    assert trials["parabola-noisy-gp-snake-seed0"].config.noise_variance == 0.02
+    assert trials["parabola-gp-snake-seed0"].config.noise_variance == 0.0
+    assert trials["lunar-3km-gp-snake-seed0"].config.terrain_options == {"world_scale": 0.1}
+    assert trials["parabola-noisy-gp-snake-seed0"].environment == "parabola-noisy"
+
+
+@pytest.mark.parametrize(
+    ("terrains", "fragment"),
+    [
+        ("[{ label = 'x' }]", "needs a name"),
+        ("[{ name = 'parabola', colour = 1 }]", "unknown terrain key 'colour'"),
+        ("[{ name = 'parabola', noise_variance = 'lots' }]", "noise_variance must be a number"),
+        ("['parabola', { name = 'parabola' }]", "share a label"),
+        ("[3]", "must be a str or dict"),
+    ],
+)
+def test_bad_terrain_entries_are_clear_errors(tmp_path, terrains, fragment):
+    path = tmp_path / "c.toml"
+    path.write_text(f"models = ['gp']\nseeds = [0]\nterrains = {terrains}\n[[strategies]]\nname = 'snake'\n")
+    with pytest.raises(UserError, match=fragment):
+        load_campaign(path)
+
+
+def test_only_selects_a_subset_and_rejects_bad_filters():
+    from rover_sim.campaign import select
+
+    trials = load_campaign(Path(__file__).resolve().parents[1] / "scripts" / "campaigns" / "paper.toml")
+    assert len(trials) == 180
+    gp = select(trials, ["models=gp"])
+    assert len(gp) == 90 and {t.config.model for t in gp} == {"gp"}
+    some = select(
+        trials, ["models=bnn", "terrains=townsend-noisy,lunar-6km", "strategies=active-nn", "seeds=2"]
+    )
+    assert sorted(t.id for t in some) == [
+        "lunar-6km-bnn-active-nn-seed2",
+        "townsend-noisy-bnn-active-nn-seed2",
+    ]
+    for bad in (["model=gp"], ["models"], ["models="]):
+        with pytest.raises(UserError, match="KEY=V1,V2"):
+            select(trials, bad)
+    with pytest.raises(UserError, match="selects none"):
+        select(trials, ["terrains=mars"])
+
+
+def test_the_shipped_physics_campaign_loads():
+    trials = load_campaign(Path(__file__).resolve().parents[1] / "scripts" / "campaigns" / "physics.toml")
+    assert len(trials) == 30 and all(t.config.mode == "physics" for t in trials)
+
+
+def test_campaign_report_writes_the_papers_figures_and_tables(tmp_path):
+    import csv
+
+    from rover_sim.campaign_report import write_campaign_report
+    from rover_sim.cli import main
+
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "mode = 'grid'\nsamples = 30\nrender = false\nmodels = ['gp', 'bnn']\nseeds = [0, 1]\n"
+        "terrains = ['parabola', { name = 'parabola', label = 'parabola-noisy', noise_variance = 0.02 }]\n"
+        "[model_options.bnn]\niterations = 20\nmc_samples = 20\n"
+        "[[strategies]]\nname = 'snake'\n[[strategies]]\nname = 'active'\nhorizon = 'nn'\n"
+    )
+    out = tmp_path / "out"
+    run_campaign(load_campaign(path), out, workers=2, progress=False)
+    assert main(["report", str(out)]) == 0
+    report = out / "report"
+    names = ["fig08_training_time", "fig09_training_time_per_sample", "fig10_rms_at_convergence",
+             "fig11_samples_to_convergence", "fig12_distance_to_convergence", "fig13_min_location_error"]  # fmt: skip
+    for name in names:
+        data = (report / f"{name}.png").read_bytes()
+        assert data.startswith(b"\x89PNG") and len(data) > 10_000, name
+    with open(report / "summary.csv", newline="") as stream:
+        summary = list(csv.DictReader(stream))
+    assert {(r["environment"], r["model"], r["strategy"]) for r in summary} == {
+        (e, m, s)
+        for e in ("parabola", "parabola-noisy")
+        for m in ("gp", "bnn")
+        for s in ("SB snake", "AL-nn")
+    }
+    row = next(
+        r for r in summary if (r["environment"], r["model"], r["strategy"]) == ("parabola", "gp", "AL-nn")
+    )
+    trials = [
+        json.loads(p.read_text()) for p in (out / "trials").glob("parabola-gp-active-nn-seed*/metrics.json")
+    ]
+    finals = [[e for e in t["rms"] if e is not None][-1] for t in trials]
+    assert float(row["final_rms_mean"]) == pytest.approx(sum(finals) / 2, rel=1e-5)
+    assert row["trials"] == "2" and row["final_rms_n"] == "2"
+    with open(report / "trials.csv", newline="") as stream:
+        assert len(list(csv.DictReader(stream))) == 16
+    text = (report / "summary.md").read_text()
+    assert "| parabola-noisy | BNN | AL-nn |" in text and "fig12_distance_to_convergence.png" in text
+    again = write_campaign_report(out, figures=False)
+    assert again["trials"] == 16
+
+
+def test_campaign_report_of_a_folder_without_trials_is_a_clear_error(tmp_path, capsys):
+    from rover_sim.cli import main
+
+    assert main(["report", str(tmp_path)]) == 2
+    assert "holds no finished trial" in capsys.readouterr().err

@@ -243,11 +243,11 @@ def test_bad_prediction_inputs_raise_model_error(name: str) -> None:
 # -- GP specifics ---------------------------------------------------------------------------
 
 
-def test_gp_reports_a_finite_loss_and_refits_from_scratch() -> None:
+def test_reference_gp_reports_a_finite_loss_and_refits_from_scratch() -> None:
     X, y = parabola_data(25)
-    fresh = make("gp")
+    fresh = make("gp", optimizer="adam")
     fresh.fit(X, y)
-    reused = make("gp")
+    reused = make("gp", optimizer="adam")
     reused.fit(X[:8] + 0.5, y[:8] * 3)  # an unrelated earlier fit must leave no trace
     reused.fit(X, y)
     assert math.isfinite(fresh.last_loss)
@@ -277,7 +277,7 @@ def test_gp_falls_back_to_more_jitter_when_cholesky_fails(monkeypatch: pytest.Mo
         return real_train(self, x, y, jitter)
 
     monkeypatch.setattr(gp.GPModel, "_train", failing_without_jitter)
-    model = gp.GPModel()
+    model = gp.GPModel(optimizer="adam")
     model.fit(*parabola_data(10))
     assert tried == [None, 1e-6] and model.last_jitter == 1e-6
     assert np.all(np.isfinite(model.predict(grid(size=3))[0]))
@@ -292,7 +292,7 @@ def test_gp_gives_a_clear_error_when_every_jitter_fails(monkeypatch: pytest.Monk
         raise NotPSDError("simulated failure")
 
     monkeypatch.setattr(gp.GPModel, "_train", always_failing)
-    model = gp.GPModel()
+    model = gp.GPModel(optimizer="adam")
     with pytest.raises(ModelError, match="jitter"):
         model.fit(*parabola_data(10))
     with pytest.raises(ModelError, match="before fit"):
@@ -300,6 +300,95 @@ def test_gp_gives_a_clear_error_when_every_jitter_fails(monkeypatch: pytest.Monk
 
 
 # -- BNN specifics --------------------------------------------------------------------------
+
+
+def test_gp_direct_gradient_matches_finite_differences() -> None:
+    from models.gp import _Objective
+
+    X, y = parabola_data(30, seed=3)
+    objective = _Objective(X, y + 0.1 * np.sin(5 * X[:, 0]))
+    for theta in (np.zeros(5), np.array([0.3, -0.5, 0.8, -1.2, -3.0])):
+        _, grad = objective(theta)
+        numeric = np.array(
+            [(objective(theta + 1e-6 * e)[0] - objective(theta - 1e-6 * e)[0]) / 2e-6 for e in np.eye(5)]
+        )
+        np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-8)
+
+
+def test_gp_direct_loss_is_gpytorchs_loss() -> None:
+    """The fast path minimises the very objective the reference reports."""
+    from models.gp import _Objective
+
+    X, y = parabola_data(40, seed=4)
+    reference = make("gp", optimizer="adam", iterations=30)
+    reference.fit(X, y)
+    h = reference.hyperparameters()
+    raw = lambda v: math.log(math.expm1(v))  # noqa: E731 - softplus inverse
+    theta = np.array([h["mean"], raw(h["outputscale"]), *map(raw, h["lengthscales"]), raw(h["noise"] - 1e-4)])
+    # Adam's last step moves the parameters after the loss it reports, so compare by
+    # evaluating the reference's final parameters with a fresh GPyTorch MLL as well.
+    import gpytorch
+
+    model = reference._model
+    model.train()
+    model.likelihood.train()
+    with torch.no_grad():
+        mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
+        expected = -float(mll(model(torch.from_numpy(X)), torch.from_numpy(y)))
+    assert _Objective(X, y)(theta)[0] == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_gp_is_at_least_as_good_as_the_reference_on_a_small_case(seed: int) -> None:
+    """The quality conditions under which L-BFGS is the default: over a growing data set,
+    as in a run, equal or better loss and grid RMS than the paper's Adam schedule."""
+    X, y = parabola_data(60, seed=seed)
+    fast, reference = make("gp"), make("gp", optimizer="adam")
+    cells = grid()
+    truth = (cells**2).sum(axis=1)
+    for n in range(40, 61, 5):
+        fast.fit(X[:n], y[:n])
+        reference.fit(X[:n], y[:n])
+        assert fast.last_loss <= reference.last_loss + 1e-9, n
+        rms = [float(np.sqrt(np.mean((m.predict(cells)[0] - truth) ** 2))) for m in (fast, reference)]
+        assert rms[0] <= 1.05 * rms[1] + 1e-6, (n, rms)
+    assert fast.last_path in ("warm", "cold")
+
+
+def test_fast_gp_warm_start_is_deterministic_and_escapes_unrelated_history() -> None:
+    X, y = parabola_data(50, seed=5)
+    runs = []
+    for _ in range(2):
+        model = make("gp")
+        for n in range(10, 51):
+            model.fit(X[:n], y[:n])
+        assert model.last_path == "warm"
+        runs.append(model.predict(FAR))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    fresh = make("gp")
+    fresh.fit(X, y)
+    misled = make("gp")
+    misled.fit(X[:8] + 0.5, 100 * y[:8] - 40)  # a wildly different earlier problem
+    misled.fit(X, y)
+    assert misled.last_loss <= fresh.last_loss + 1e-6
+
+
+def test_fast_gp_falls_back_to_the_reference_when_its_factorisation_fails(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import models.gp as gp
+
+    monkeypatch.setattr(gp._Objective, "factor", lambda self, theta: None)
+    model = gp.GPModel()
+    model.fit(*parabola_data(10))
+    assert model.last_path == "adam"
+    assert np.all(np.isfinite(model.predict(grid(size=3))[0]))
+
+
+def test_unknown_gp_optimizer_is_a_model_error() -> None:
+    with pytest.raises(ModelError, match="optimizer.*newton"):
+        make("gp", optimizer="newton")
 
 
 def test_bnn_other_seed_other_predictions() -> None:

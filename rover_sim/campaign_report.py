@@ -1,0 +1,307 @@
+"""The report of a campaign (or a comparison): the paper's Figures 8-13 and tables of every metric.
+
+`write_campaign_report` reads every finished trial's ``metrics.json`` under a campaign
+folder (``DIR/trials/*``) or a comparison folder (``DIR/*``) and writes, into
+``DIR/report/``:
+
+- ``fig08_training_time.png``: model fit time per sample (log axis);
+- ``fig09_training_time_per_sample.png``: fit time against sample count in one trial per
+  model (lunar 3 km, AL-nn, as in the paper, when the campaign has it);
+- ``fig10_rms_at_convergence.png``: RMS error at convergence e_c (log axis);
+- ``fig11_samples_to_convergence.png``: samples until convergence i_c;
+- ``fig12_distance_to_convergence.png``: distance until convergence d_c, grid and
+  physical side by side when the trials drove;
+- ``fig13_min_location_error.png``: distance between the true and predicted minimum;
+- ``summary.md`` and ``summary.csv``: mean, standard deviation and count of every metric
+  per environment × strategy × model; ``trials.csv``: one row per trial.
+
+Bars are means over trials with ± one standard deviation; convergence metrics cover the
+converged trials only, and a group where no trial converged is marked "n.c.".
+Distances and location errors are in the paper's units (metres per terrain unit).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rover_sim.errors import UserError
+from rover_sim.tables import environment_label, markdown_table, strategy_label, summarise
+from terrains.atomic import atomic_path
+
+__all__ = ["load_results", "write_campaign_report", "PAPER_ORDER"]
+
+#: The paper's order of strategies in its figures.
+PAPER_ORDER = ("SB snake", "SB spiral", "AL-nn", "AL-local", "AL-global")
+MODEL_COLOURS = {"gp": "#1f77b4", "bnn": "#d62728"}
+OTHER_COLOURS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2")
+
+#: (file stem, row key, title, y label, log axis, physical row key)
+FIGURES: tuple[tuple[str, str, str, str, bool, str | None], ...] = (
+    ("fig08_training_time", "fit_s", "Training time", "fit time per sample [s]", True, None),
+    ("fig10_rms_at_convergence", "rms_c", "RMS error at convergence", "RMS error e_c", True, None),
+    ("fig11_samples_to_convergence", "i_c", "Samples until convergence", "samples i_c", False, None),
+    ("fig12_distance_to_convergence", "d_c_units", "Distance until convergence",
+     "distance d_c [paper units]", False, "physical_d_c_units"),
+    ("fig13_min_location_error", "e_min_units", "Minimum-location error",
+     "position error e_min [paper units]", False, None),
+)  # fmt: skip
+
+#: Columns of summary.csv: (name, row key).
+SUMMARY_METRICS = (
+    ("fit_s_per_sample", "fit_s"), ("final_rms", "final_rms"), ("rms_at_convergence", "rms_c"),
+    ("samples_to_convergence", "i_c"), ("grid_distance_to_convergence", "d_c_units"),
+    ("physical_distance_to_convergence", "physical_d_c_units"), ("min_location_error", "e_min_units"),
+    ("grid_distance", "distance_units"), ("physical_distance", "physical_units"),
+    ("waypoints_reached", "reached"), ("energy_j", "energy_j"),
+)  # fmt: skip
+
+
+def load_results(folder: str | Path) -> tuple[list[dict[str, Any]], dict[int, str]]:
+    """Every finished trial's metrics under ``folder`` and each one's environment label.
+
+    Raises:
+        UserError: the folder does not exist or holds no finished trial.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserError(f"{str(folder)!r} is not a folder")
+    trials = folder / "trials"
+    paths = sorted((trials if trials.is_dir() else folder).glob("*/metrics.json"))
+    labels: dict[str, str] = {}
+    manifest = folder / "campaign.json"
+    if manifest.exists():
+        try:
+            labels = {e["id"]: e["environment"] for e in json.loads(manifest.read_text())["trials"]}
+        except (ValueError, KeyError, TypeError):
+            labels = {}
+    documents, environments = [], {}
+    for path in paths:
+        try:
+            document = json.loads(path.read_text())
+        except ValueError as error:
+            raise UserError(
+                f"{path} is not valid JSON ({error}); remove that trial's folder and re-run"
+            ) from None
+        document["_trial"] = path.parent.name
+        documents.append(document)
+        environments[id(document)] = labels.get(path.parent.name) or environment_label(document)
+    if not documents:
+        raise UserError(
+            f"{str(folder)!r} holds no finished trial (no run.mcap and no */metrics.json); "
+            "pass a run folder, a campaign's --out folder or a comparison's --out folder"
+        )
+    return documents, environments
+
+
+def _finite(values: Sequence[float | None]) -> list[float]:
+    return [float(v) for v in values if v is not None and math.isfinite(v)]
+
+
+def _stats(values: Sequence[float | None]) -> tuple[float, float, int]:
+    finite = _finite(values)
+    if not finite:
+        return math.nan, math.nan, 0
+    return float(np.mean(finite)), float(np.std(finite)), len(finite)
+
+
+def _ordered(names: Sequence[str], order: Sequence[str]) -> list[str]:
+    unique = list(dict.fromkeys(names))
+    return [n for n in order if n in unique] + sorted(n for n in unique if n not in order)
+
+
+def _bar_figure(
+    rows: list[dict[str, Any]],
+    key: str,
+    title: str,
+    ylabel: str,
+    log: bool,
+    physical_key: str | None,
+    path: Path,
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    environments = list(dict.fromkeys(r["terrain"] for r in rows))
+    models = _ordered([r["model"] for r in rows], ("gp", "bnn"))
+    physical = physical_key is not None and all(physical_key in r for r in rows)
+    kinds = [("grid", key)] + ([("physical", physical_key)] if physical else [])
+    columns = min(3, len(environments))
+    lines = math.ceil(len(environments) / columns)
+    figure, axes = plt.subplots(lines, columns, figsize=(5.2 * columns, 3.6 * lines), squeeze=False)
+    colour = {m: MODEL_COLOURS.get(m, OTHER_COLOURS[i % len(OTHER_COLOURS)]) for i, m in enumerate(models)}
+    slots = len(models) * len(kinds)
+    width = 0.8 / slots
+    for axis, environment in zip(axes.flat, environments, strict=False):
+        group = {(r["strategy"], r["model"]): r for r in rows if r["terrain"] == environment}
+        strategies = _ordered([s for s, _ in group], PAPER_ORDER)
+        top = 0.0
+        for position, strategy in enumerate(strategies):
+            for m_index, model in enumerate(models):
+                row = group.get((strategy, model))
+                for k_index, (kind, row_key) in enumerate(kinds):
+                    x = position - 0.4 + width * (m_index * len(kinds) + k_index + 0.5)
+                    if row is None:
+                        continue
+                    mean, sd, count = _stats(row[row_key])
+                    if count == 0:
+                        axis.text(x, 0.0, "n.c.", rotation=90, ha="center", va="bottom", fontsize=7,
+                                  transform=axis.get_xaxis_transform())  # fmt: skip
+                        continue
+                    lower = min(sd, mean * 0.999) if log else sd  # keep log bars above zero
+                    axis.bar(x, mean, width * 0.92, color=colour[model], alpha=1.0 if kind == "grid" else 0.55,
+                             hatch=None if kind == "grid" else "//", edgecolor="black", linewidth=0.4,
+                             yerr=[[lower], [sd]], capsize=2, error_kw={"linewidth": 0.8})  # fmt: skip
+                    top = max(top, mean + sd)
+        axis.set_xticks(range(len(strategies)), strategies, rotation=20, fontsize=8)
+        axis.set_title(environment, fontsize=10)
+        axis.set_ylabel(ylabel, fontsize=8)
+        if log:
+            axis.set_yscale("log")
+        elif top > 0:
+            axis.set_ylim(0, top * 1.12)
+        axis.grid(axis="y", alpha=0.3, which="both")
+        axis.set_axisbelow(True)
+    for axis in list(axes.flat)[len(environments) :]:
+        axis.set_visible(False)
+    handles = [Patch(facecolor=colour[m], edgecolor="black", label=m.upper()) for m in models]
+    if physical:
+        handles += [Patch(facecolor="white", edgecolor="black", label="grid (planned)"),
+                    Patch(facecolor="white", edgecolor="black", hatch="//", label="physical (driven)")]  # fmt: skip
+    figure.legend(handles=handles, loc="upper right", fontsize=8, ncol=len(handles))
+    figure.suptitle(f"{title} (mean ± sd over trials)", x=0.01, ha="left", fontsize=11)
+    figure.tight_layout(rect=(0, 0, 1, 0.93))
+    with atomic_path(path, suffix=".png") as tmp:
+        figure.savefig(tmp, dpi=110, format="png")
+    plt.close(figure)
+
+
+def _training_time_figure(documents: list[dict[str, Any]], environment: Callable[[dict[str, Any]], str],
+                          path: Path) -> str:  # fmt: skip
+    """Fig. 9: fit time against samples in one trial per model; returns what it shows."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def preference(document: dict[str, Any]) -> tuple[Any, ...]:
+        return (environment(document) != "lunar-3km", strategy_label(document) != "AL-nn",
+                document["seed"], environment(document), strategy_label(document))  # fmt: skip
+
+    best = min(documents, key=preference)
+    chosen = [d for d in documents if environment(d) == environment(best)
+              and strategy_label(d) == strategy_label(best) and d["seed"] == best["seed"]]  # fmt: skip
+    figure, axis = plt.subplots(figsize=(6.4, 3.8))
+    for document in sorted(chosen, key=lambda d: (d["model"] != "gp", d["model"])):
+        times = np.array([np.nan if t is None else t for t in document["fit_seconds"]], dtype=float)
+        samples = np.arange(1, len(times) + 1)
+        model = document["model"]
+        axis.plot(samples, times, label=model.upper(), color=MODEL_COLOURS.get(model, OTHER_COLOURS[0]))
+    axis.set_yscale("log")
+    axis.set_xlabel("samples taken")
+    axis.set_ylabel("fit time [s]")
+    shown = f"{environment(best)}, {strategy_label(best)}, seed {best['seed']}"
+    axis.set_title(f"Training time per sample: {shown}", fontsize=10)
+    axis.grid(alpha=0.3, which="both")
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        figure.savefig(tmp, dpi=110, format="png")
+    plt.close(figure)
+    return shown
+
+
+def _write_csv(path: Path, header: list[str], lines: list[list[Any]]) -> None:
+    with atomic_path(path, suffix=".csv") as tmp, open(tmp, "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(header)
+        writer.writerows(lines)
+
+
+def _number(value: float | None) -> str:
+    return "" if value is None or not math.isfinite(value) else f"{value:.6g}"
+
+
+def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[str, Any]:
+    """Write ``folder/report/`` (see the module docstring); returns its paths and rows."""
+    folder = Path(folder)
+    documents, environments = load_results(folder)
+
+    def environment(document: dict[str, Any]) -> str:
+        return environments[id(document)]
+
+    rows = summarise(documents, environment=environment, order=PAPER_ORDER)
+    out = folder / "report"
+    out.mkdir(exist_ok=True)
+    written: dict[str, Any] = {"rows": rows, "trials": len(documents), "figures": []}
+    header = ["environment", "model", "strategy", "trials", "converged"]
+    for name, _ in SUMMARY_METRICS:
+        header += [f"{name}_mean", f"{name}_sd", f"{name}_n"]
+    lines = []
+    for row in rows:
+        line: list[Any] = [row["terrain"], row["model"], row["strategy"], row["trials"], row["converged"]]
+        for _, key in SUMMARY_METRICS:
+            mean, sd, count = _stats(row.get(key, []))
+            line += [_number(mean), _number(sd), count]
+        lines.append(line)
+    _write_csv(out / "summary.csv", header, lines)
+    trial_header = ["trial", "environment", "terrain", "model", "strategy", "seed", "mode", "noise_variance",
+                    "samples", "converged", "fit_s_per_sample", "final_rms", "rms_at_convergence",
+                    "samples_to_convergence", "grid_distance_to_convergence_m", "physical_distance_to_convergence_m",
+                    "min_location_error_m", "grid_distance_m", "physical_distance_m", "waypoints_reached",
+                    "energy_j", "wall_s"]  # fmt: skip
+    trial_lines = []
+    for d in sorted(documents, key=lambda d: d["_trial"]):
+        convergence = d["convergence"]
+        fits = _finite(d["fit_seconds"])
+        rms = _finite(d["rms"])
+        trial_lines.append([
+            d["_trial"], environment(d), d["terrain"], d["model"], strategy_label(d), d["seed"], d["mode"],
+            d.get("noise_variance", 0.0), len(d["samples"]), convergence["converged"],
+            _number(float(np.mean(fits)) if fits else None), _number(rms[-1] if rms else None),
+            _number(convergence.get("rms")), "" if convergence.get("index") is None else convergence["index"] + 1,
+            _number(convergence.get("grid_distance_m")), _number(convergence.get("physical_distance_m")),
+            _number(d.get("min_location_error_m")), _number(d["grid_distance_m"][-1]),
+            _number(d["physical_distance_m"][-1]) if "physical_distance_m" in d else "",
+            d.get("waypoints_reached", ""), _number(d["energy_j"][-1]) if "energy_j" in d else "",
+            _number(d.get("wall_seconds")),
+        ])  # fmt: skip
+    _write_csv(out / "trials.csv", trial_header, trial_lines)
+    modes = sorted({d["mode"] for d in documents})
+    text = [
+        f"# Campaign report: {folder.name}",
+        "",
+        f"{len(documents)} finished trials, {', '.join(modes)} mode. Mean ± sd over trials; convergence "
+        "columns (RMS e_c, samples i_c, d_c) cover converged trials only. Distances and e_min are in the "
+        "paper's units (metres / metres per terrain unit).",
+        "",
+        markdown_table(rows),
+        "",
+    ]
+    if figures:
+        for stem, key, title, ylabel, log, physical_key in FIGURES:
+            path = out / f"{stem}.png"
+            _bar_figure(rows, key, title, ylabel, log, physical_key, path)
+            written["figures"].append(path)
+        path = out / "fig09_training_time_per_sample.png"
+        shown = _training_time_figure(documents, environment, path)
+        written["figures"].insert(1, path)
+        text += ["## Figures", ""]
+        captions = {p.name: p.stem.split("_", 1)[1].replace("_", " ") for p in written["figures"]}
+        captions["fig09_training_time_per_sample.png"] += f" ({shown})"
+        text += [f"- [{caption}]({name})" for name, caption in captions.items()] + [""]
+    with atomic_path(out / "summary.md", suffix=".md") as tmp:
+        tmp.write_text("\n".join(text))
+    written["summary_md"] = out / "summary.md"
+    written["summary_csv"] = out / "summary.csv"
+    written["trials_csv"] = out / "trials.csv"
+    return written
