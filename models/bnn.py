@@ -124,14 +124,43 @@ def _drop_positions(count: int, p: float, generator: torch.Generator) -> torch.T
     return ends[:kept].to(torch.int64).sub_(1)
 
 
-def _train_masks(n: int, widths: tuple[int, ...], p: float, generator: torch.Generator) -> list[torch.Tensor]:
-    """Inverted-dropout masks (kept: 1/(1-p), dropped: 0), one (n, width) per hidden layer."""
-    total = n * sum(widths)
-    keep = torch.full((total,), 1.0 / (1.0 - p), dtype=_DTYPE)
-    keep.index_fill_(0, _drop_positions(total, p, generator), 0.0)
-    return [
-        mask.view(n, width) for mask, width in zip(keep.split([n * w for w in widths]), widths, strict=True)
-    ]
+class _MaskStream:
+    """Inverted-dropout masks for successive training steps (kept: 1/(1-p), dropped: 0).
+
+    Masks are drawn for a block of steps at once, as one long Bernoulli(p) process over all
+    the block's units (exact, by `_drop_positions`), so that a step costs a few views
+    instead of a dozen small random-number kernels. `next` gives one (n, width) mask per
+    hidden layer.
+    """
+
+    #: About this many mask entries per block (8 MiB of float32).
+    BLOCK_ELEMENTS = 1 << 21
+
+    def __init__(self, n: int, widths: tuple[int, ...], p: float, generator: torch.Generator) -> None:
+        self.n, self.widths, self.p, self.generator = n, widths, p, generator
+        self.per_step = n * sum(widths)
+        self.block = max(1, self.BLOCK_ELEMENTS // self.per_step)
+        self.offsets = np.cumsum([0, *(n * w for w in widths)]).tolist()
+        self._layers: list[torch.Tensor] = []
+        self._used = self.block
+
+    def _refill(self) -> None:
+        total = self.block * self.per_step
+        keep = torch.full((total,), 1.0 / (1.0 - self.p), dtype=_DTYPE)
+        keep.index_fill_(0, _drop_positions(total, self.p, self.generator), 0.0)
+        rows = keep.view(self.block, self.per_step)
+        self._layers = [
+            rows[:, start:stop].view(self.block, self.n, width)
+            for start, stop, width in zip(self.offsets[:-1], self.offsets[1:], self.widths, strict=True)
+        ]
+        self._used = 0
+
+    def next(self) -> list[torch.Tensor]:
+        if self._used == self.block:
+            self._refill()
+        step = self._used
+        self._used += 1
+        return [layer[step] for layer in self._layers]
 
 
 def _remaining_layers(
@@ -193,22 +222,37 @@ def _objective_gradient(
         back = delta @ weights[layer]
         if masks is not None:
             back.mul_(masks[layer - 1])
-        s = sigmoids[layer - 1]
-        delta = back.mul_(s).mul_(1.0 - s)
+        delta = torch.ops.aten.sigmoid_backward(back, sigmoids[layer - 1])  # back * s * (1 - s)
     return residual
+
+
+#: torch's fused Adam kernel (the one behind ``torch.optim.Adam(fused=True)``), one kernel
+#: per step instead of seven; absent from older torch builds, where the loop below is used.
+_FUSED_ADAM = getattr(torch, "_fused_adam_", None)
 
 
 class _Adam:
     """Adam on one flat parameter vector, the same update as `torch.optim.Adam`."""
 
-    def __init__(self, params: torch.Tensor, learning_rate: float) -> None:
+    def __init__(self, params: torch.Tensor, learning_rate: float, *, fused: bool = True) -> None:
         self.params = params
         self.learning_rate = learning_rate
         self.exp_avg = torch.zeros_like(params)
         self.exp_avg_sq = torch.zeros_like(params)
         self.steps = 0
+        self.fused = fused and _FUSED_ADAM is not None
+        self._step_count = torch.zeros((), dtype=torch.float32)
 
     def step(self, grad: torch.Tensor) -> None:
+        if self.fused:
+            self.steps += 1
+            self._step_count.add_(1.0)
+            _FUSED_ADAM(
+                [self.params], [grad], [self.exp_avg], [self.exp_avg_sq], [], [self._step_count],
+                lr=self.learning_rate, beta1=_BETA1, beta2=_BETA2, weight_decay=0.0, eps=_EPS,
+                amsgrad=False, maximize=False,
+            )  # fmt: skip
+            return
         self.steps += 1
         bias1 = 1.0 - _BETA1**self.steps
         bias2 = 1.0 - _BETA2**self.steps
@@ -311,12 +355,13 @@ class BNNModel(Model):
         weight_params, weight_grad = params[: layout.n_weights], grad[: layout.n_weights]
         optimizer = _Adam(params, self.learning_rate)
         p, widths, generator = self.dropout, self.hidden, self._generator
+        masks_stream = _MaskStream(n, widths, p, generator) if p > 0.0 else None
         residual = torch.zeros(())
         # Lean loop: every gradient entry is overwritten each step (no zeroing needed),
         # and nothing leaves torch until the loop ends.
         with torch.no_grad():
             for _ in range(self.iterations):
-                masks = _train_masks(n, widths, p, generator) if p > 0.0 else None
+                masks = masks_stream.next() if masks_stream is not None else None
                 residual = _objective_gradient(weights, biases, x, target, masks, grad_weights, grad_biases)
                 weight_grad.add_(weight_params, alpha=2.0 * self.l2)  # d/dw of l2 * sum(w^2)
                 optimizer.step(grad)

@@ -114,6 +114,8 @@ class _Objective:
         x = torch.from_numpy(X).T  # (d, n)
         self.squared_gaps = (x.unsqueeze(2) - x.unsqueeze(1)).pow(2)  # (d, n, n), fixed per fit
         self.evaluations = 0
+        #: The lowest finite loss evaluated so far and its parameters.
+        self.best: tuple[float, np.ndarray] = (math.inf, np.zeros(0))
 
     @staticmethod
     def unpack(theta: np.ndarray, d: int) -> tuple[float, float, np.ndarray, float]:
@@ -138,6 +140,23 @@ class _Objective:
         return rbf, factor, alpha
 
     def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        """Loss and gradient; raises NotPSDError where either is not finite (a length scale
+        or the noise underflowed, or K lost definiteness), which ends that optimisation."""
+        with np.errstate(all="ignore"):
+            loss, grad = self._evaluate(theta)
+        if not (math.isfinite(loss) and np.all(np.isfinite(grad))):
+            raise NotPSDError(f"the marginal likelihood is not finite at {theta.tolist()}")
+        if loss < self.best[0]:
+            self.best = (loss, theta.copy())
+        return loss, grad
+
+    def loss_or_inf(self, theta: np.ndarray) -> float:
+        try:
+            return self(theta)[0]
+        except NotPSDError:
+            return math.inf
+
+    def _evaluate(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         self.evaluations += 1
         n, d = self.n, self.d
         factored = self.factor(theta)
@@ -164,7 +183,14 @@ class _Objective:
 
 
 def _lbfgs(objective: _Objective, start: np.ndarray, max_iterations: int) -> tuple[np.ndarray, float]:
-    """Minimise ``objective`` from ``start`` with torch's L-BFGS (strong Wolfe line search)."""
+    """Minimise ``objective`` from ``start`` with torch's L-BFGS (strong Wolfe line search).
+
+    Returns the best point evaluated: if a line search steps where the loss is not finite,
+    the optimisation stops there and keeps what it had. Raises NotPSDError only when the
+    start itself cannot be evaluated.
+    """
+    objective.best = (math.inf, np.zeros(0))
+    objective(np.asarray(start, dtype=np.float64))
     theta = torch.tensor(start, dtype=torch.float64, requires_grad=True)
     optimizer = torch.optim.LBFGS(
         [theta], lr=1.0, max_iter=max_iterations, tolerance_grad=1e-6, tolerance_change=1e-10,
@@ -176,9 +202,10 @@ def _lbfgs(objective: _Objective, start: np.ndarray, max_iterations: int) -> tup
         theta.grad = torch.from_numpy(grad)
         return torch.tensor(loss, dtype=torch.float64)
 
-    optimizer.step(closure)
-    best = theta.detach().numpy().copy()
-    return best, objective(best)[0]
+    with contextlib.suppress(NotPSDError):
+        optimizer.step(closure)
+    loss, best = objective.best
+    return best, loss
 
 
 class _Posterior:
@@ -277,7 +304,7 @@ class GPModel(Model):
             theta, loss = _lbfgs(objective, warm, self.max_iterations)
             candidates.append((loss, "warm", theta))
         restart = warm is None or self._fits % self.restart_every == 0
-        if not restart and objective.factor(cold) is not None and objective(cold)[0] < objective(warm)[0]:
+        if not restart and objective.loss_or_inf(cold) < objective.loss_or_inf(warm):
             restart = True  # the data moved away from the warm start
         if restart:
             theta, loss = _lbfgs(objective, cold, self.max_iterations)

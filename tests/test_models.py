@@ -456,7 +456,7 @@ def test_bnn_drop_positions_are_a_bernoulli_process() -> None:
 
 
 def test_bnn_hand_written_gradient_matches_autograd() -> None:
-    from models.bnn import _objective_gradient, _train_masks
+    from models.bnn import _MaskStream, _objective_gradient
 
     model = make("bnn", iterations=50)
     X, y = parabola_data(30)
@@ -464,7 +464,7 @@ def test_bnn_hand_written_gradient_matches_autograd() -> None:
     layout, params = model._layout, model._params.clone()
     x = torch.from_numpy(X).float()
     target = torch.from_numpy(y).float().unsqueeze(1)
-    masks = _train_masks(30, model.hidden, 0.2, torch.Generator().manual_seed(1))
+    masks = _MaskStream(30, model.hidden, 0.2, torch.Generator().manual_seed(1)).next()
     l2 = 1e-3  # large enough that a mistake in the L2 term would show
 
     grad = torch.zeros_like(params)
@@ -485,14 +485,15 @@ def test_bnn_hand_written_gradient_matches_autograd() -> None:
     torch.testing.assert_close(grad, reference.grad, rtol=1e-4, atol=1e-7)
 
 
-def test_bnn_adam_matches_torch_adam() -> None:
+@pytest.mark.parametrize("fused", [True, False])
+def test_bnn_adam_matches_torch_adam(fused: bool) -> None:
     from models.bnn import _Adam
 
     generator = torch.Generator().manual_seed(0)
     start = torch.randn(40, generator=generator)
     ours = start.clone()
     theirs = start.clone().requires_grad_()
-    adam = _Adam(ours, 1e-2)
+    adam = _Adam(ours, 1e-2, fused=fused)
     reference = torch.optim.Adam([theirs], lr=1e-2)
     for _ in range(30):
         gradient = torch.randn(40, generator=generator)
@@ -500,6 +501,21 @@ def test_bnn_adam_matches_torch_adam() -> None:
         theirs.grad = gradient.clone()
         reference.step()
     torch.testing.assert_close(ours, theirs.detach(), rtol=1e-5, atol=1e-7)
+
+
+def test_bnn_training_masks_are_dropout_masks_with_rate_p_across_blocks() -> None:
+    from models.bnn import _MaskStream
+
+    stream = _MaskStream(40, (50, 30), 0.1, torch.Generator().manual_seed(2))
+    steps = [stream.next() for _ in range(3 * stream.block + 5)]  # crosses block refills
+    assert all(m[0].shape == (40, 50) and m[1].shape == (40, 30) for m in steps)
+    values = torch.cat([torch.cat([m[0].reshape(-1), m[1].reshape(-1)]) for m in steps])
+    distinct = values.unique().tolist()
+    assert len(distinct) == 2 and distinct[0] == 0.0 and distinct[1] == pytest.approx(1 / 0.9)
+    dropped = int((values == 0).sum())
+    count = values.numel()
+    assert abs(dropped - 0.1 * count) < 5 * math.sqrt(count * 0.1 * 0.9)
+    assert not torch.equal(steps[0][0], steps[1][0]), "each step needs fresh masks"
 
 
 def test_bnn_mc_moments_match_a_dense_mask_reference() -> None:
@@ -549,3 +565,23 @@ def test_bnn_learns_the_parabola() -> None:
     # this data set. Other data sets can sit on sigmoid's early plateau (0.29-0.36) after
     # 3000 steps; 10,000 steps bring them all under 0.09.
     assert rms_on_parabola_grid(model) < 0.15
+
+
+def test_fast_gp_keeps_its_best_point_when_a_line_search_leaves_the_finite_region() -> None:
+    from models.gp import _lbfgs, _Objective
+
+    X, y = parabola_data(30, seed=6)
+    objective = _Objective(X, y)
+    real = objective._evaluate
+    calls = []
+
+    def cliff(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        calls.append(1)
+        if len(calls) > 6:  # past a few steps, pretend a length scale underflowed
+            return math.nan, np.full_like(theta, math.nan)
+        return real(theta)
+
+    objective._evaluate = cliff  # type: ignore[method-assign]
+    theta, loss = _lbfgs(objective, np.zeros(5), 100)
+    assert math.isfinite(loss) and loss < _Objective(X, y)(np.zeros(5))[0]
+    assert loss == pytest.approx(_Objective(X, y)(theta)[0])
