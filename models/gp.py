@@ -129,6 +129,10 @@ class _Objective:
     def factor(self, theta: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
         """(RBF part E, Cholesky factor L, K⁻¹(y - c)), or None if K is not positive definite."""
         _, outputscale, lengthscales, noise = self.unpack(theta, self.d)
+        if not (
+            np.all(lengthscales > 0) and math.isfinite(outputscale) and np.all(np.isfinite(lengthscales))
+        ):
+            return None  # a length scale underflowed to 0 or overflowed: no usable kernel
         weights = torch.from_numpy(-0.5 / lengthscales**2)
         rbf = torch.exp(torch.tensordot(weights, self.squared_gaps, 1))
         covariance = outputscale * rbf

@@ -220,7 +220,28 @@ def load_campaign(path: str | Path) -> list[Trial]:
                         raise UserError(f"{path}: {error}") from None
                     name = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{environment}-{model}-{label}-seed{seed}")
                     trials.append(Trial(name, config, environment, label))
+    _preflight(trials, path)
     return trials
+
+
+def _preflight(trials: list[Trial], path: Path) -> None:
+    """Build every trial's terrain, strategy and model once, so that a bad name, option or
+    sample count is an error now rather than a failed trial hours into the campaign."""
+    from rover_sim.errors import USER_ERRORS
+    from rover_sim.run import build_parts, load_terrain
+
+    terrains: dict[str, Any] = {}
+    for trial in trials:
+        config = trial.config
+        key = json.dumps(
+            [config.terrain, config.terrain_options, config.world_scale], sort_keys=True, default=str
+        )
+        try:
+            if key not in terrains:
+                terrains[key] = load_terrain(config)
+            build_parts(config, terrains[key])
+        except USER_ERRORS as error:
+            raise UserError(f"{path}: trial {trial.id}: {error}") from None
 
 
 def _execute_trial(trial: Trial, folder: Path, threads: int) -> dict[str, Any] | None:

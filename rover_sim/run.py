@@ -296,6 +296,29 @@ def run_metadata(
     return {"config": settings, "versions": versions}
 
 
+def build_parts(config: RunConfig, terrain: Terrain) -> tuple[int, Any, Any]:
+    """The sample count, strategy and model of ``config`` on ``terrain``, checked.
+
+    Raises:
+        UserError (or another user-error type): a bad count, name or option.
+    """
+    samples = config.samples if config.samples is not None else terrain.default_samples
+    if samples > terrain.num_cells:
+        raise UserError(
+            f"samples={samples} is more than the {terrain.num_cells} planning cells of {terrain.name!r}"
+        )
+    # --horizon and --stride are strategy options; a strategy that lacks one rejects it.
+    strategy_options = dict(config.strategy_options)
+    for key, value in (("horizon", config.horizon), ("stride", config.stride)):
+        if value is not None:
+            strategy_options[key] = value
+    strategy = make_strategy(
+        config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
+    )
+    model = make_model(config.model, seed=config.seed, **config.model_options)
+    return samples, strategy, model
+
+
 def execute(
     config: RunConfig,
     out: Path | None,
@@ -315,20 +338,7 @@ def execute(
     if out is not None:
         prepare_out_dir(out, overwrite=overwrite)
     terrain = terrain if terrain is not None else load_terrain(config)
-    samples = config.samples if config.samples is not None else terrain.default_samples
-    if samples > terrain.num_cells:
-        raise UserError(
-            f"samples={samples} is more than the {terrain.num_cells} planning cells of {terrain.name!r}"
-        )
-    # --horizon and --stride are strategy options; a strategy that lacks one rejects it.
-    strategy_options = dict(config.strategy_options)
-    for key, value in (("horizon", config.horizon), ("stride", config.stride)):
-        if value is not None:
-            strategy_options[key] = value
-    strategy = make_strategy(
-        config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
-    )
-    model = make_model(config.model, seed=config.seed, **config.model_options)
+    samples, strategy, model = build_parts(config, terrain)
     callbacks = list(callbacks or [])
     observers: list[Any] = []
     recorder = frames = film = None

@@ -368,6 +368,10 @@ def _quiet_tifffile_nodata_warning():  # type: ignore[no-untyped-def]
         log.removeFilter(quiet)
 
 
+#: The largest raster band read into memory (4 GiB).
+MAX_RASTER_BYTES = 4 << 30
+
+
 def _read_band(tif: tifffile.TiffFile, band: int, path: Path) -> tuple[np.ndarray, dict[int, object]]:
     """The stored 2-D array of ``band`` and the first page's tag values by code."""
     # Skip reduced-resolution pages (overviews), which are not bands.
@@ -375,6 +379,13 @@ def _read_band(tif: tifffile.TiffFile, band: int, path: Path) -> tuple[np.ndarra
     if not pages:
         raise TerrainError(f"{path} contains no image")
     first = pages[0]
+    # A header may declare any size; refuse before allocating rather than run out of memory.
+    declared = math.prod(int(v) for v in first.shape) * np.dtype(first.dtype or np.uint8).itemsize
+    if declared > MAX_RASTER_BYTES:
+        raise TerrainError(
+            f"{path} declares a {'x'.join(map(str, first.shape))} {first.dtype} image ({declared / 2**30:.1f} GiB); "
+            f"rasters over {MAX_RASTER_BYTES / 2**30:.0f} GiB are refused (crop it first, e.g. with gdal_translate -srcwin)"
+        )
     tags = {tag.code: tag.value for tag in first.tags}
     axes = first.axes
     if "S" in axes and first.shape[axes.index("S")] > 1:

@@ -1,0 +1,331 @@
+#!/usr/bin/env python3
+"""Speed benchmark: the paper-faithful reference against our default, in one process.
+
+Rows (each: reference time, ours, and the ratio reference / ours):
+
+- ``gp``: one step of a run at 220 samples, fit + predict on the 21×21 grid: the paper's
+  GPyTorch loop (Adam, lr 0.1, 100 iterations, from scratch) against the default L-BFGS
+  fit, warm-started along a growing data set as in a run (the timed steps include its
+  periodic cold restart). Parabola and Townsend, 3 seeds, with the loss (negative
+  marginal log likelihood / n) and the grid RMS of both.
+- ``bnn``: one step of the paper's schedule at 220 samples (10,000 Adam iterations and
+  1,000 MC-dropout passes on the grid): an eager torch loop as the paper's code runs it
+  (``nn.Sequential`` with ``nn.Dropout``, autograd, ``torch.optim.Adam``) against the
+  default model, same architecture, iterations and data, 3 seeds, with the grid RMS.
+- ``physics``: simulated seconds (the reference is real time) per wall second of the
+  default rover on the parabola, without and with rendering at the default frame rate.
+- ``campaign``: the paper's grid-mode campaign (180 trials, full BNN schedule) on 2
+  workers, estimated from per-step times measured here (see `campaign_estimate`).
+- ``memory``: peak resident memory of a physics run on lunar-6km at true scale (in a
+  fresh process; a run of a few samples, since memory does not grow with the sample count
+  beyond the logs), against the 2 GiB target.
+
+    python scripts/bench.py                  # the full table (about 3 minutes on 2 cores)
+    python scripts/bench.py --smoke          # a few seconds of each, for CI
+    python scripts/bench.py --json bench.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+# Timings are per worker: one thread each, as campaign workers run on a 2-core machine.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+#: The paper's sample counts per environment, and grid cells (for the campaign estimate).
+ENVIRONMENTS = {  # name: (samples, grid cells, how many of the six environments)
+    "parabola": (220, 441, 2),  # noiseless and noisy
+    "townsend": (220, 441, 2),
+    "lunar-3km": (84, 169, 1),
+    "lunar-6km": (312, 625, 1),
+}
+STRATEGIES, SEEDS, SEED_SAMPLES = 5, 3, 10
+
+
+def _grid(half: float) -> np.ndarray:
+    axis = np.linspace(-half, half, 21)
+    return np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)
+
+
+def _field(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The 21×21 grid in paper units and the true field on it."""
+    if name == "parabola":
+        cells = _grid(1.0)
+        return cells, (cells**2).sum(axis=1)
+    cells = _grid(1.75)
+    x1, x2 = cells[:, 0], cells[:, 1]
+    return cells, -(np.cos((x1 - 0.1) * x2) ** 2) - x1 * np.sin(3 * x1 + x2)
+
+
+def _rms(mean: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((mean - truth) ** 2)))
+
+
+def _samples(cells: np.ndarray, truth: np.ndarray, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    order = np.random.default_rng(seed).permutation(len(cells))[:n]
+    return cells[order], truth[order]
+
+
+def bench_gp(surface: str, seeds: int, steps: int) -> dict[str, Any]:
+    from models.gp import GPModel
+
+    cells, truth = _field(surface)
+    reference_s, ours_s, losses, rms = [], [], {"reference": [], "ours": []}, {"reference": [], "ours": []}
+    for seed in range(seeds):
+        X, y = _samples(cells, truth, 220, seed)
+        ours = GPModel()
+        for n in range(200, 220 - steps + 1):  # the run so far: warm state as at step 220
+            ours.fit(X[:n], y[:n])
+        started = time.perf_counter()
+        for n in range(221 - steps, 221):
+            ours.fit(X[:n], y[:n])
+            mean, _ = ours.predict(cells)
+        ours_s.append((time.perf_counter() - started) / steps)
+        reference = GPModel(optimizer="adam")
+        started = time.perf_counter()
+        for n in range(221 - steps, 221):
+            reference.fit(X[:n], y[:n])
+            reference_mean, _ = reference.predict(cells)
+        reference_s.append((time.perf_counter() - started) / steps)
+        losses["ours"].append(ours.last_loss)
+        losses["reference"].append(reference.last_loss)
+        rms["ours"].append(_rms(mean, truth))
+        rms["reference"].append(_rms(reference_mean, truth))
+    row = _row(f"gp, {surface}, fit + predict at 220 samples", reference_s, ours_s)
+    row.update(
+        reference_nll=float(np.mean(losses["reference"])), ours_nll=float(np.mean(losses["ours"])),
+        reference_rms=float(np.mean(rms["reference"])), ours_rms=float(np.mean(rms["ours"])),
+        quality_ok=all(o <= r + 1e-9 for o, r in zip(losses["ours"], losses["reference"], strict=True))
+        and all(o <= r * 1.05 for o, r in zip(rms["ours"], rms["reference"], strict=True)),
+    )  # fmt: skip
+    return row
+
+
+def reference_bnn_step(
+    X: np.ndarray, y: np.ndarray, cells: np.ndarray, iterations: int, passes: int, seed: int
+):
+    """The paper's BNN step as plain eager torch: autograd, torch.optim.Adam, nn.Dropout."""
+    import torch
+    from torch import nn
+
+    torch.manual_seed(seed)
+    layers: list[nn.Module] = []
+    sizes = (2, 50, 50, 50)
+    for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(fan_in, fan_out), nn.Sigmoid(), nn.Dropout(0.01)]
+    layers.append(nn.Linear(50, 1))
+    network = nn.Sequential(*layers)
+    weights = [m.weight for m in network if isinstance(m, nn.Linear)]
+    for m in network:
+        if isinstance(m, nn.Linear):
+            nn.init.xavier_uniform_(m.weight)
+            nn.init.zeros_(m.bias)
+    optimizer = torch.optim.Adam(network.parameters(), lr=1e-3)
+    x = torch.from_numpy(X).float()
+    target = torch.from_numpy(y).float().unsqueeze(1)
+    network.train()
+    for _ in range(iterations):
+        optimizer.zero_grad()
+        loss = nn.functional.mse_loss(network(x), target) + 1e-5 * sum((w**2).sum() for w in weights)
+        loss.backward()
+        optimizer.step()
+    grid = torch.from_numpy(cells).float()
+    with torch.no_grad():  # MC dropout: dropout stays on
+        outputs = torch.stack([network(grid).squeeze(1) for _ in range(passes)])
+    return outputs.mean(0).double().numpy(), outputs.var(0, unbiased=False).double().numpy()
+
+
+def bench_bnn(seeds: int, iterations: int, passes: int) -> dict[str, Any]:
+    from models.bnn import BNNModel
+
+    cells, truth = _field("parabola")
+    reference_s, ours_s, rms = [], [], {"reference": [], "ours": []}
+    for seed in range(seeds):
+        X, y = _samples(cells, truth, 220, seed)
+        started = time.perf_counter()
+        mean, _ = reference_bnn_step(X, y, cells, iterations, passes, seed)
+        reference_s.append(time.perf_counter() - started)
+        rms["reference"].append(_rms(mean, truth))
+        model = BNNModel(seed=seed, iterations=iterations, mc_samples=passes)
+        started = time.perf_counter()
+        model.fit(X, y)
+        mean, _ = model.predict(cells)
+        ours_s.append(time.perf_counter() - started)
+        rms["ours"].append(_rms(mean, truth))
+    row = _row(f"bnn, parabola, one step: {iterations} iterations + {passes} MC passes, 220 samples",
+               reference_s, ours_s)  # fmt: skip
+    spread = math.sqrt((np.var(rms["reference"]) + np.var(rms["ours"])) / 2) if seeds > 1 else math.nan
+    row.update(
+        reference_rms=float(np.mean(rms["reference"])), ours_rms=float(np.mean(rms["ours"])),
+        rms_sd=spread,
+        # Indistinguishable: the means differ by less than two pooled standard deviations.
+        quality_ok=bool(seeds > 1 and abs(np.mean(rms["reference"]) - np.mean(rms["ours"])) < 2 * spread),
+    )  # fmt: skip
+    return row
+
+
+def _row(name: str, reference: list[float], ours: list[float]) -> dict[str, Any]:
+    reference_s, ours_s = float(np.mean(reference)), float(np.mean(ours))
+    return {"name": name, "reference_s": reference_s, "ours_s": ours_s, "ratio": reference_s / ours_s}
+
+
+def bench_physics(legs: int) -> list[dict[str, Any]]:
+    from bench_physics import realtime_factor
+
+    from rover_sim.render import gl_backend_available
+
+    rows = []
+    renders = [False] + ([True] if gl_backend_available()[0] else [])
+    for render in renders:
+        measured = realtime_factor(legs if not render else max(1, legs // 3), render=render)
+        rows.append({
+            "name": measured["name"], "reference_s": measured["simulated_s"], "ours_s": measured["wall_s"],
+            "ratio": measured["realtime_factor"], "realtime_factor": measured["realtime_factor"],
+        })  # fmt: skip
+    return rows
+
+
+def _step_costs(model: str, n_values: list[int], iterations: int, passes: int, reference: bool) -> np.ndarray:
+    """Seconds per step (fit + predict on 441 cells) at each n, for a linear fit in n."""
+    from models.bnn import BNNModel
+    from models.gp import GPModel
+
+    cells, truth = _field("townsend")
+    costs = []
+    for n in n_values:
+        X, y = _samples(cells, truth, n, 0)
+        started = time.perf_counter()
+        if model == "bnn" and reference:
+            reference_bnn_step(X, y, cells, iterations, passes, 0)
+        elif model == "bnn":
+            bnn = BNNModel(iterations=iterations, mc_samples=passes)
+            bnn.fit(X, y)
+            bnn.predict(cells)
+        else:
+            gp = GPModel(optimizer="adam" if reference else "lbfgs")
+            if not reference:
+                gp.fit(X[:-1], y[:-1])  # a warm step, as in a run
+                started = time.perf_counter()
+            gp.fit(X, y)
+            gp.predict(cells)
+        costs.append(time.perf_counter() - started)
+    return np.polyfit(n_values, costs, 1)  # seconds = slope * n + intercept
+
+
+def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: float) -> dict[str, Any]:
+    """The paper's campaign on 2 workers, from per-step costs measured at a few n.
+
+    Each step's cost is modelled as linear in the sample count n (the network's batch;
+    the GP's solves are small at these n), fitted to measured fit + predict times, summed
+    over n = 10..N for each environment's N, times 5 strategies × 3 seeds, plus a
+    per-step overhead (strategy, metrics, log) measured from grid runs, then halved for
+    two workers. ``scale`` converts a shortened BNN schedule's measurement (smoke mode)
+    back to the full 10,000 iterations, roughly (the MC passes are scaled with it).
+    """
+    n_values = [40, 130, 220]
+    totals = {}
+    for label, reference in (("reference", True), ("ours", False)):
+        total = 0.0
+        for model in ("gp", "bnn"):
+            slope, intercept = _step_costs(model, n_values, iterations, passes, reference)
+            if model == "bnn":
+                slope, intercept = slope * scale, intercept * scale
+            for samples, _, count in ENVIRONMENTS.values():
+                n = np.arange(SEED_SAMPLES, samples + 1)
+                total += (
+                    count
+                    * STRATEGIES
+                    * SEEDS
+                    * float(np.sum(np.maximum(slope * n + intercept, 0) + overhead_s))
+                )
+        totals[label] = total / 2.0  # two workers
+    return {
+        "name": "campaign: the paper's 180 grid trials, full BNN schedule, 2 workers (estimate)",
+        "reference_s": totals["reference"], "ours_s": totals["ours"], "ratio": totals["reference"] / totals["ours"],
+        "ours_hours": totals["ours"] / 3600.0,
+    }  # fmt: skip
+
+
+def step_overhead() -> float:
+    """Seconds per step outside the model in a grid run (strategy, metrics, MCAP log)."""
+    from rover_sim.run import RunConfig, execute
+
+    document = execute(RunConfig(terrain="parabola", mode="grid", samples=60, render=False), None)
+    fits = [f for f in document["fit_seconds"] if f is not None]
+    predicts = [p for p in document.get("predict_seconds", []) if p is not None]
+    return max(0.0, (document["wall_seconds"] - sum(fits) - sum(predicts)) / len(document["samples"]))
+
+
+def bench_memory(samples: int, seed_samples: int) -> dict[str, Any]:
+    code = (
+        "import resource, sys; from rover_sim.run import RunConfig, execute; "
+        f"execute(RunConfig(terrain='lunar-6km', samples={samples}, seed_samples={seed_samples}, render=False), None); "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    started = time.perf_counter()
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=HERE.parent)
+    if result.returncode != 0:
+        raise RuntimeError(f"the memory run failed: {result.stderr[-2000:]}")
+    peak_mib = int(result.stdout.strip().splitlines()[-1]) / 1024.0  # ru_maxrss is in KiB on Linux
+    return {
+        "name": f"memory: physics run on lunar-6km at true scale, {samples} samples",
+        "reference_s": None, "ours_s": time.perf_counter() - started, "ratio": None,
+        "peak_rss_mib": peak_mib, "target_mib": 2048,
+    }  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--smoke", action="store_true", help="tiny versions of every row (CI)")
+    parser.add_argument("--json", metavar="FILE", help="also write the table as a JSON list of objects")
+    args = parser.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+    smoke = args.smoke
+    iterations, passes = (200, 50) if smoke else (10_000, 1000)
+    rows: list[dict[str, Any]] = []
+
+    def show(row: dict[str, Any]) -> None:
+        rows.append(row)
+        extra = ", ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+            for k, v in row.items()
+            if k not in ("name", "reference_s", "ours_s", "ratio")
+        )
+        if row["ratio"] is None:
+            print(f"{row['name']}: {extra}", flush=True)
+        else:
+            print(f"{row['name']}: reference {row['reference_s']:.4g} s, ours {row['ours_s']:.4g} s, "
+                  f"ratio {row['ratio']:.1f}x" + (f" ({extra})" if extra else ""), flush=True)  # fmt: skip
+
+    for surface in ("parabola", "townsend"):
+        show(bench_gp(surface, seeds=1 if smoke else 3, steps=2 if smoke else 10))
+    show(bench_bnn(seeds=2 if smoke else 3, iterations=iterations, passes=passes))
+    for row in bench_physics(legs=3 if smoke else 40):
+        show(row)
+    overhead = step_overhead()
+    show(campaign_estimate(iterations, passes, scale=10_000 / iterations, overhead_s=overhead))
+    show(bench_memory(samples=3, seed_samples=2) if smoke else bench_memory(samples=14, seed_samples=10))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

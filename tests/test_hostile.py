@@ -1,0 +1,260 @@
+"""Hostile inputs: fuzzed and malformed GeoTIFFs and campaign files, bad rasters and configs.
+
+Each must end in one of the user-error types (one clear line at the command line, exit 2),
+never in another exception, a hang or a huge allocation.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from rover_sim.errors import USER_ERRORS
+from terrains.base import Raster
+from terrains.geotiff import read_geotiff, terrain_from_geotiff, write_geotiff
+
+FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def _valid_dem(path: Path, rows: int = 24, cols: int = 24, dtype: str = "float32") -> bytes:
+    y, x = np.mgrid[0:rows, 0:cols]
+    values = 5.0 * np.sin(x / 4.0) + 3.0 * np.cos(y / 5.0)
+    write_geotiff(
+        path, Raster(values, 0.0, 0.0, 10.0, 10.0), dtype=dtype, nodata=-9999 if dtype == "int16" else None
+    )
+    return path.read_bytes()
+
+
+def _load(path: Path) -> None:
+    """Read as the CLI does; only user errors may escape."""
+    try:
+        terrain_from_geotiff(path, swath_m=120.0, spacing_m=20.0, metres_per_unit=10.0)
+    except USER_ERRORS as error:
+        message = str(error)
+        assert message and "\n" not in message, repr(message)
+
+
+@pytest.fixture(scope="module")
+def dem_bytes(tmp_path_factory) -> dict[str, bytes]:
+    folder = tmp_path_factory.mktemp("dem")
+    return {dtype: _valid_dem(folder / f"{dtype}.tif", dtype=dtype) for dtype in ("float32", "int16")}
+
+
+@FUZZ
+@given(data=st.binary(min_size=0, max_size=2048))
+def test_random_bytes_as_a_geotiff_are_user_errors(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("fuzz") / "random.tif"
+    path.write_bytes(data)
+    _load(path)
+
+
+@FUZZ
+@given(
+    dtype=st.sampled_from(["float32", "int16"]),
+    edits=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=12),
+    cut=st.one_of(st.none(), st.integers(0, 10**6)),
+)
+def test_mutated_geotiffs_load_or_are_user_errors(tmp_path_factory, dem_bytes, dtype, edits, cut):
+    data = bytearray(dem_bytes[dtype])
+    for position, value in edits:
+        data[position % len(data)] = value
+    if cut is not None:
+        data = data[: cut % (len(data) + 1)]
+    path = tmp_path_factory.mktemp("fuzz") / "mutated.tif"
+    path.write_bytes(bytes(data))
+    _load(path)
+
+
+def _tiff_header_declaring(width: int, height: int) -> bytes:
+    """A little-endian float32 TIFF whose header declares width × height but holds 16 bytes."""
+    entries = [  # tag, type (3 short, 4 long), value
+        (256, 4, width), (257, 4, height), (258, 3, 32), (259, 3, 1), (262, 3, 1),
+        (273, 4, 8 + 2 + 12 * 10 + 4), (277, 3, 1), (278, 4, height), (279, 4, 16), (339, 3, 3),
+    ]  # fmt: skip
+    ifd = struct.pack("<H", len(entries))
+    for tag, kind, value in entries:
+        ifd += struct.pack("<HHI", tag, kind, 1) + (
+            struct.pack("<HH", value, 0) if kind == 3 else struct.pack("<I", value)
+        )
+    return b"II*\x00" + struct.pack("<I", 8) + ifd + struct.pack("<I", 0) + bytes(16)
+
+
+def test_a_header_declaring_a_huge_raster_is_refused_before_reading(tmp_path):
+    path = tmp_path / "huge.tif"
+    path.write_bytes(_tiff_header_declaring(200_000, 200_000))
+    with pytest.raises(USER_ERRORS, match="refused|not a readable"):
+        read_geotiff(path)
+
+
+def test_float_rasters_with_nan_and_inf_treat_both_as_gaps_or_refuse(tmp_path):
+    values = np.full((30, 30), 2.0)
+    values[3, 4], values[10, 10], values[20, 5] = np.nan, np.inf, -np.inf
+    path = tmp_path / "nan-inf.tif"
+    write_geotiff(path, Raster(values, 0.0, 0.0, 10.0, 10.0))
+    raster = read_geotiff(path)
+    # Row 0 is south in a Raster and north in the file, so compare as written and read back.
+    assert np.isnan(raster.values).sum() == 3 and np.isfinite(raster.values).sum() == 30 * 30 - 3
+    _load(path)
+
+
+def test_nodata_everywhere_but_one_cell_is_a_clear_error(tmp_path):
+    values = np.full((40, 40), -9999.0)
+    values[17, 23] = 12.0
+    path = tmp_path / "one-cell.tif"
+    write_geotiff(path, Raster(values, 0.0, 0.0, 10.0, 10.0), nodata=-9999.0)
+    with pytest.raises(USER_ERRORS):
+        terrain_from_geotiff(path, swath_m=120.0, spacing_m=20.0, metres_per_unit=10.0)
+
+
+@pytest.mark.parametrize("dtype", ["bool", "complex64"])
+def test_rasters_of_unusable_types_are_refused(tmp_path, dtype):
+    import tifffile
+
+    path = tmp_path / f"{dtype}.tif"
+    directory = (1, 1, 0, 2, 1024, 0, 1, 1, 1025, 0, 1, 1)
+    tifffile.imwrite(path, np.ones((8, 8), dtype=dtype), metadata=None, extratags=[
+        (34735, "H", len(directory), directory, True), (33550, "d", 3, (10.0, 10.0, 0.0), True),
+        (33922, "d", 6, (0, 0, 0, 0.0, 80.0, 0), True)])  # fmt: skip
+    with pytest.raises(USER_ERRORS):
+        read_geotiff(path)
+
+
+# -- campaign files ---------------------------------------------------------------------
+
+VALID_CAMPAIGN = """name = "fuzz"
+mode = "grid"
+samples = 12
+render = false
+terrains = ["parabola", { name = "townsend", label = "t-noisy", noise_variance = 0.02 }]
+models = ["gp"]
+seeds = [0, 1]
+
+[model_options.gp]
+max_iterations = 20
+
+[[strategies]]
+name = "snake"
+
+[[strategies]]
+name = "active"
+horizon = "nn"
+"""
+
+
+def _load_campaign(path: Path) -> None:
+    from rover_sim.campaign import load_campaign
+
+    try:
+        trials = load_campaign(path)
+    except USER_ERRORS as error:
+        assert str(error) and "\n" not in str(error).strip(), repr(str(error))
+        return
+    for trial in trials:  # whatever loads must be a runnable configuration
+        trial.config.validate()
+
+
+@FUZZ
+@given(text=st.text(max_size=400))
+def test_random_text_as_a_campaign_is_a_user_error(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("toml") / "c.toml"
+    try:
+        path.write_text(text)
+    except UnicodeEncodeError:
+        path.write_bytes(text.encode("utf-8", "replace"))
+    _load_campaign(path)
+
+
+@FUZZ
+@given(data=st.binary(max_size=400))
+def test_random_bytes_as_a_campaign_are_a_user_error(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("toml") / "c.toml"
+    path.write_bytes(data)
+    _load_campaign(path)
+
+
+@FUZZ
+@given(
+    edits=st.lists(st.tuples(st.integers(0, 10**4), st.sampled_from(list('="[]{},.-0123456789 \nabc#\'x'))),
+                   min_size=1, max_size=6),
+)  # fmt: skip
+def test_mutated_campaigns_load_or_are_user_errors(tmp_path_factory, edits):
+    text = list(VALID_CAMPAIGN)
+    for position, character in edits:
+        text[position % len(text)] = character
+    path = tmp_path_factory.mktemp("toml") / "c.toml"
+    path.write_text("".join(text))
+    _load_campaign(path)
+
+
+TOML_VALUES = st.recursive(
+    st.none().map(lambda _: "x") | st.booleans() | st.integers(-(10**12), 10**12)
+    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    max_leaves=6,
+)  # fmt: skip
+
+
+@FUZZ
+@given(key=st.sampled_from(["samples", "seeds", "terrains", "models", "mode", "noise_variance", "seed_samples",
+                            "render", "speed_limit_m_s", "world_scale", "model_options", "terrain_options",
+                            "strategies", "colour"]),
+       value=TOML_VALUES)  # fmt: skip
+def test_wrong_types_and_absurd_numbers_in_a_campaign_are_user_errors(tmp_path_factory, key, value):
+    import tomllib
+
+    document = tomllib.loads(VALID_CAMPAIGN)
+    document[key] = value
+    path = tmp_path_factory.mktemp("toml") / "c.toml"
+    path.write_text(_to_toml(document))
+    _load_campaign(path)
+
+
+def _to_toml(document: dict) -> str:
+    """A small TOML writer for the fuzzed documents (inline tables throughout)."""
+    import json
+    import math
+
+    def value(v: object) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, float):
+            return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return "{" + ", ".join(f"{json.dumps(k)} = {value(x)}" for k, x in v.items()) + "}"
+
+    return "\n".join(f"{json.dumps(k)} = {value(v)}" for k, v in document.items()) + "\n"
+
+
+@pytest.mark.parametrize(
+    ("line", "fragment"),
+    [
+        ("samples = -5", "samples"),
+        ("samples = 10000000", "samples"),
+        ("noise_variance = -1.0", "noise"),
+        ("noise_variance = nan", "noise"),
+        ("seed_samples = 0", "seed"),
+        ("world_scale = 0.0", "world scale"),
+        ("speed_limit_m_s = -2.0", "speed"),
+        ("seeds = [0, 1.5]", "seeds"),
+        ("models = ['gpp']", "gpp"),
+    ],
+)
+def test_negative_and_absurd_campaign_numbers_name_the_bad_value(tmp_path, line, fragment):
+    from rover_sim.campaign import load_campaign
+
+    key = line.split(" = ")[0]
+    text = "\n".join(ln for ln in VALID_CAMPAIGN.splitlines() if not ln.startswith(f"{key} ="))
+    path = tmp_path / "c.toml"
+    path.write_text(line + "\n" + text)
+    with pytest.raises(USER_ERRORS, match=fragment):
+        load_campaign(path)
