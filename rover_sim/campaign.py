@@ -29,6 +29,7 @@ lists the trials with their environment and strategy labels, for `rover-sim repo
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -316,13 +317,37 @@ def _land_files(trials_dir: Path, trial_id: str, files: dict[str, bytes]) -> Non
     os.replace(partial, final)
 
 
+def _die_with_parent() -> None:
+    """Worker initialiser: on Linux, the kernel kills this worker when the campaign process
+    dies (even by SIGKILL), so no orphan goes on writing into the trials folder."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+
+
 def _local_results(
     pending: list[Trial], trials_dir: Path, workers: int, threads: int
 ) -> Iterator[tuple[str, str | None]]:
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=get_context("spawn"), initializer=_die_with_parent
+    )
+    try:
         futures = [pool.submit(_run_trial, trial, str(trials_dir), threads) for trial in pending]
         for future in as_completed(futures):
             yield future.result()
+    except BaseException:
+        # Ctrl-C, SIGTERM or an error here: stop the workers now rather than wait for their
+        # trials; their partial folders are redone by the next run.
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _check_reachable(address: str) -> None:

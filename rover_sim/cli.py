@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import sys
 import time
@@ -165,8 +166,18 @@ def _run(args: argparse.Namespace) -> int:
 
     config = _config(args)
     callbacks = [] if args.quiet else [ProgressBar(f"{config.model}/{config.strategy}")]
-    document = execute(config, Path(args.out), overwrite=args.overwrite, callbacks=callbacks)
-    print(_summary(document, Path(args.out)))
+    out = Path(args.out)
+    try:
+        document = execute(config, out, overwrite=args.overwrite, callbacks=callbacks)
+    except KeyboardInterrupt:
+        log = out / "run.mcap"
+        where = (
+            f"the log so far is in {log} (`rover-sim report {out}` rebuilds its metrics); "
+            if log.exists() else ""
+        )  # fmt: skip
+        print(f"rover-sim: run interrupted; {where}run again with --overwrite to start over", file=sys.stderr)
+        return 130
+    print(_summary(document, out))
     return 0
 
 
@@ -499,6 +510,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad input, 130 interrupted)."""
     args = _parser().parse_args(argv)
+    _stop_on_sigterm()
     try:
         return int(args.handler(args))
     except USER_ERRORS as error:
@@ -507,6 +519,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rover-sim: interrupted", file=sys.stderr)
         return 130
+    except OSError as error:
+        if error.errno not in _STORAGE_ERRORS:
+            raise
+        target = error.filename or getattr(args, "out", None)
+        where = f" to {target}" if target else ""
+        print(
+            f"rover-sim: error: cannot write{where}: {error.strerror or error}; files finished earlier are intact "
+            "(every file is written to a temporary name and renamed when complete)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+#: Errors of the storage rather than of the program: full, read-only, forbidden, over quota.
+_STORAGE_ERRORS = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, errno.EDQUOT, errno.EFBIG}
+
+
+def _stop_on_sigterm() -> None:
+    """Treat SIGTERM (``kill``, a batch scheduler) like Ctrl-C: the same clean stop."""
+    import signal
+    import threading
+
+    def interrupt(signum, frame):  # type: ignore[no-untyped-def]
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
 
 
 if __name__ == "__main__":

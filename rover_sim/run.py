@@ -196,16 +196,26 @@ def write_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
         np.savez_compressed(temporary, **arrays)
 
 
+#: Everything a run writes into its folder (``rover-sim report`` adds report.json).
+RUN_FILES = ("metrics.json", "run.mcap", "prediction.npz", "video.mp4", "maps.png", "curves.png",
+             "trajectory.png", "report.json")  # fmt: skip
+
+
 def prepare_out_dir(out: Path, *, overwrite: bool) -> None:
     """Make sure ``out`` can take a run: refuse to replace an earlier run silently."""
     if out.exists() and not out.is_dir():
         raise UserError(f"output path {str(out)!r} exists and is not a folder")
-    if (out / "metrics.json").exists() and not overwrite:
+    earlier = [name for name in RUN_FILES if (out / name).exists()]
+    if earlier and not overwrite:
+        what = "a run" if "metrics.json" in earlier else "an unfinished run"
         raise UserError(
-            f"{str(out)!r} already holds a run (metrics.json); pass --overwrite or choose another --out"
+            f"{str(out)!r} already holds {what} ({', '.join(earlier)}); pass --overwrite or choose another --out"
         )
     try:
         out.mkdir(parents=True, exist_ok=True)
+        # --overwrite: nothing of the earlier run may survive to be mistaken for this one's.
+        for name in earlier:
+            (out / name).unlink()
         probe = out / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
