@@ -305,5 +305,5 @@ def test_compare_gives_every_strategy_the_same_start_and_noise_and_runs_a_user_p
         noise = [[s["value"] - s["truth"] for s in d["samples"]] for d in runs]
         for other in noise[1:]:
             assert other == pytest.approx(noise[0], abs=1e-12), "every strategy sees the same noise draws"
-    assert (out / "comparison.md").read_text().count("| parabola |") == 3
+    assert (out / "comparison.md").read_text().count("| parabola noisy |") == 3
     assert (out / "comparison.png").stat().st_size > 10_000
