@@ -350,3 +350,30 @@ def test_campaign_report_of_a_folder_without_trials_is_a_clear_error(tmp_path, c
 
     assert main(["report", str(tmp_path)]) == 2
     assert "holds no finished trial" in capsys.readouterr().err
+
+
+def test_a_physics_trial_is_the_same_in_the_main_process_a_worker_and_on_ray(tmp_path, ray_head):
+    from rover_sim.run import execute
+
+    path = tmp_path / "physics.toml"
+    path.write_text(
+        "mode = 'physics'\nsamples = 12\nrender = false\nterrains = ['parabola']\nmodels = ['gp']\n"
+        "seeds = [3]\n[[strategies]]\nname = 'active'\nhorizon = 'local'\n"
+    )
+    trials = load_campaign(path)
+    run_campaign(trials, tmp_path / "local", workers=1, progress=False)
+    run_campaign(trials, tmp_path / "ray", backend="ray", ray_address=ray_head, progress=False)
+    in_process = execute(trials[0].config, None)
+    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+
+    def stable(document):
+        """Everything but wall-clock timings (of the fits, the run and each leg)."""
+        document = json.loads(json.dumps(document))
+        for sample in document["samples"]:
+            sample["leg"].pop("wall_s")
+        return {k: v for k, v in document.items() if k not in timing}
+
+    worker = json.loads((tmp_path / "local" / "trials" / trials[0].id / "metrics.json").read_text())
+    remote = json.loads((tmp_path / "ray" / "trials" / trials[0].id / "metrics.json").read_text())
+    assert stable(worker) == stable(remote) == stable(in_process)
+    assert worker["physical_distance_m"][-1] > 0 and len(worker["samples"]) == 12

@@ -240,3 +240,76 @@ def test_a_leg_over_its_time_budget_is_a_timeout():
     move = mover.move(np.array([8.0, 0.0]))
     assert move.info["fault"] == "timeout"
     assert 5.0 <= move.info["drive_time_s"] <= 5.0 + mover.options.settle_max_s + 0.1
+
+
+def _shaped_terrain(shape, size_m: float = 40.0):
+    """A test world whose elevation is ``shape(x, y)``; 11×11 planning cells 4 m apart."""
+    resolution = 0.25
+    axis = np.arange(-size_m / 2 - 4, size_m / 2 + 4 + 1e-9, resolution)
+    x, y = np.meshgrid(axis, axis)
+    elevation = Raster(shape(x, y), axis[0], axis[0], resolution, resolution)
+    science = Raster(x / size_m, axis[0], axis[0], resolution, resolution)
+    return terrain_from_rasters(
+        "shaped", elevation, science, centre_xy_m=(0.0, 0.0), grid_size=11, grid_spacing_m=size_m / 10,
+        metres_per_unit=1.0, science_blind_stride=2,
+    )  # fmt: skip
+
+
+def _drive_plan(terrain, targets_xy, start_xy, *, options=None):
+    """Drive to each target in turn from ``start_xy``; returns the moves and the wall time."""
+    import time
+
+    from rover_sim.physics import PhysicsOptions
+
+    mover = PhysicsMover(options=options or PhysicsOptions(stuck_window_s=6.0, leg_time_base_s=30.0,
+                                                          leg_time_per_m_s=4.0, leg_wall_s=30.0))  # fmt: skip
+    mover.reset(terrain, np.asarray(start_xy, dtype=float))
+    started = time.perf_counter()
+    moves = [mover.move(np.asarray(t, dtype=float)) for t in targets_xy]
+    return moves, time.perf_counter() - started, mover
+
+
+FAULTY_WORLDS = {
+    # A vertical 2 m cliff across the path at x = 4 m.
+    "vertical wall": (lambda x, y: np.where(x > 4.0, 2.0, 0.0), (0.0, 0.0), [(12.0, 0.0), (-8.0, 0.0)]),
+    # A 3 m deep, 6 m wide pit with vertical sides; the first waypoint is at its bottom.
+    "waypoint in a pit": (
+        lambda x, y: np.where((np.abs(x - 8.0) < 3.0) & (np.abs(y) < 3.0), -3.0, 0.0),
+        (0.0, 0.0), [(8.0, 0.0), (-8.0, 0.0)],
+    ),
+    # Started on a 40° slope, beyond what the wheels can hold.
+    "start on a 40 degree slope": (
+        lambda x, y: math.tan(math.radians(40.0)) * x, (0.0, 0.0), [(0.0, 8.0), (8.0, 0.0)],
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("world", sorted(FAULTY_WORLDS))
+def test_hostile_terrain_gives_recorded_faults_and_bounded_legs_never_a_hang(world):
+    from rover_sim.physics import FAULTS
+
+    shape, start, targets = FAULTY_WORLDS[world]
+    terrain = _shaped_terrain(shape)
+    moves, wall, mover = _drive_plan(terrain, targets, start)
+    assert len(moves) == len(targets)
+    faults = [m.info["fault"] for m in moves]
+    assert any(f in FAULTS for f in faults), (world, faults)
+    for move in moves:
+        budget = mover.options.leg_time_base_s + mover.options.leg_time_per_m_s * 40 * math.sqrt(2)
+        assert move.info["drive_time_s"] <= budget + mover.options.settle_max_s + 0.1
+        assert np.all(np.isfinite(move.xy_m))
+    assert wall < 2 * 2 * mover.options.leg_wall_s
+    assert np.all(np.isfinite(mover.scene.data.qpos)), "the simulation must stay finite"
+
+
+def test_a_leg_over_its_wall_clock_budget_is_a_timeout():
+    import time
+
+    from rover_sim.physics import PhysicsOptions
+
+    mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3))
+    mover.reset(plane_terrain(), np.zeros(2))
+    started = time.perf_counter()
+    move = mover.move(np.array([15.0, 0.0]))  # far more than 0.3 s of wall time to drive
+    assert move.info["fault"] == "timeout" and not move.reached
+    assert time.perf_counter() - started < 0.3 + mover.options.settle_max_s + 2.0
