@@ -201,8 +201,11 @@ RUN_FILES = ("metrics.json", "run.mcap", "prediction.npz", "video.mp4", "maps.pn
              "trajectory.png", "report.json")  # fmt: skip
 
 
-def prepare_out_dir(out: Path, *, overwrite: bool) -> None:
-    """Make sure ``out`` can take a run: refuse to replace an earlier run silently."""
+def prepare_out_dir(out: Path, *, overwrite: bool, check_only: bool = False) -> None:
+    """Make sure ``out`` can take a run: refuse to replace an earlier run silently.
+
+    ``check_only``: only refuse (an existing run, a file in the way); create nothing.
+    """
     if out.exists() and not out.is_dir():
         raise UserError(f"output path {str(out)!r} exists and is not a folder")
     earlier = [name for name in RUN_FILES if (out / name).exists()]
@@ -211,6 +214,8 @@ def prepare_out_dir(out: Path, *, overwrite: bool) -> None:
         raise UserError(
             f"{str(out)!r} already holds {what} ({', '.join(earlier)}); pass --overwrite or choose another --out"
         )
+    if check_only:
+        return
     try:
         out.mkdir(parents=True, exist_ok=True)
         # --overwrite: nothing of the earlier run may survive to be mistaken for this one's.
@@ -345,10 +350,12 @@ def execute(
     figures and (physics mode) ``video.mp4``. ``record=False`` writes only the last two.
     """
     config.validate()
-    if out is not None:
-        prepare_out_dir(out, overwrite=overwrite)
+    if out is not None and not overwrite:
+        prepare_out_dir(out, overwrite=False, check_only=True)  # refuse early, before the work below
     terrain = terrain if terrain is not None else load_terrain(config)
     samples, strategy, model = build_parts(config, terrain)
+    if out is not None:  # only once the inputs are known to be good: bad input writes nothing
+        prepare_out_dir(out, overwrite=overwrite)
     callbacks = list(callbacks or [])
     observers: list[Any] = []
     recorder = frames = film = None

@@ -258,3 +258,25 @@ def test_negative_and_absurd_campaign_numbers_name_the_bad_value(tmp_path, line,
     path.write_text(line + "\n" + text)
     with pytest.raises(USER_ERRORS, match=fragment):
         load_campaign(path)
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    [
+        ["--dem", "{tmp}/missing.tif"],
+        ["--terrain", "nowhere"],
+        ["--model", "gpp"],
+        ["--samples", "100000"],
+        ["--strategy", "{tmp}/none.py:Plan"],
+        ["--model-option", "optimizer=newton"],
+    ],
+)
+def test_bad_input_writes_nothing(tmp_path, capsys, arguments):
+    from rover_sim.cli import main
+
+    out = tmp_path / "run"
+    status = main(
+        ["run", "--mode", "grid", "--quiet", "--out", str(out), *(a.format(tmp=tmp_path) for a in arguments)]
+    )
+    assert status == 2 and capsys.readouterr().err.count("\n") == 1
+    assert not out.exists(), "bad input created the run folder"
