@@ -30,17 +30,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-# Timings are per worker: one thread each, as campaign workers run on a 2-core machine.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np
 
-import numpy as np  # noqa: E402
+# Timings are per worker: one torch thread each, as campaign workers run on a 2-core
+# machine (one BNN row also measures a lone run on two threads).
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -149,8 +148,13 @@ def reference_bnn_step(
     return outputs.mean(0).double().numpy(), outputs.var(0, unbiased=False).double().numpy()
 
 
-def bench_bnn(seeds: int, iterations: int, passes: int) -> dict[str, Any]:
+def bench_bnn(seeds: int, iterations: int, passes: int, threads: int = 1) -> dict[str, Any]:
+    import torch
+
     from models.bnn import BNNModel
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
 
     cells, truth = _field("parabola")
     reference_s, ours_s, rms = [], [], {"reference": [], "ours": []}
@@ -166,8 +170,9 @@ def bench_bnn(seeds: int, iterations: int, passes: int) -> dict[str, Any]:
         mean, _ = model.predict(cells)
         ours_s.append(time.perf_counter() - started)
         rms["ours"].append(_rms(mean, truth))
-    row = _row(f"bnn, parabola, one step: {iterations} iterations + {passes} MC passes, 220 samples",
-               reference_s, ours_s)  # fmt: skip
+    torch.set_num_threads(before)
+    row = _row(f"bnn, parabola, one step: {iterations} iterations + {passes} MC passes, 220 samples, "
+               f"{threads} thread{'s' if threads > 1 else ''}", reference_s, ours_s)  # fmt: skip
     spread = math.sqrt((np.var(rms["reference"]) + np.var(rms["ours"])) / 2) if seeds > 1 else math.nan
     row.update(
         reference_rms=float(np.mean(rms["reference"])), ours_rms=float(np.mean(rms["ours"])),
@@ -317,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     for surface in ("parabola", "townsend"):
         show(bench_gp(surface, seeds=1 if smoke else 3, steps=2 if smoke else 10))
     show(bench_bnn(seeds=2 if smoke else 3, iterations=iterations, passes=passes))
+    show(bench_bnn(seeds=2, iterations=iterations, passes=passes, threads=2))  # a lone run on both cores
     for row in bench_physics(legs=3 if smoke else 40):
         show(row)
     overhead = step_overhead()
