@@ -197,7 +197,7 @@ def _lbfgs(objective: _Objective, start: np.ndarray, max_iterations: int) -> tup
     objective(np.asarray(start, dtype=np.float64))
     theta = torch.tensor(start, dtype=torch.float64, requires_grad=True)
     optimizer = torch.optim.LBFGS(
-        [theta], lr=1.0, max_iter=max_iterations, tolerance_grad=1e-6, tolerance_change=1e-10,
+        [theta], lr=1.0, max_iter=max_iterations, tolerance_grad=1e-5, tolerance_change=1e-9,
         history_size=10, line_search_fn="strong_wolfe",
     )  # fmt: skip
 

@@ -100,6 +100,21 @@ def load_results(folder: str | Path) -> tuple[list[dict[str, Any]], dict[int, st
     return documents, environments
 
 
+#: The paper's order of environments, for folders without a campaign manifest.
+PAPER_ENVIRONMENTS = ("parabola", "parabola noisy", "parabola-noisy", "townsend", "townsend noisy",
+                      "townsend-noisy", "lunar-3km", "lunar-6km")  # fmt: skip
+
+
+def _environment_order(folder: Path, present: list[str]) -> list[str]:
+    """Environments in the campaign file's order (from its manifest), else the paper's."""
+    listed: list[str] = []
+    try:
+        listed = [e["environment"] for e in json.loads((folder / "campaign.json").read_text())["trials"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return _ordered(present, list(dict.fromkeys(listed)) or PAPER_ENVIRONMENTS)
+
+
 def _finite(values: Sequence[float | None]) -> list[float]:
     return [float(v) for v in values if v is not None and math.isfinite(v)]
 
@@ -124,6 +139,7 @@ def _bar_figure(
     log: bool,
     physical_key: str | None,
     path: Path,
+    order: Sequence[str] = (),
 ) -> None:
     import matplotlib
 
@@ -131,7 +147,7 @@ def _bar_figure(
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
-    environments = list(dict.fromkeys(r["terrain"] for r in rows))
+    environments = _ordered([r["terrain"] for r in rows], order)
     models = _ordered([r["model"] for r in rows], ("gp", "bnn"))
     physical = physical_key is not None and all(physical_key in r for r in rows)
     kinds = [("grid", key)] + ([("physical", physical_key)] if physical else [])
@@ -154,7 +170,7 @@ def _bar_figure(
                         continue
                     mean, sd, count = _stats(row[row_key])
                     if count == 0:
-                        axis.text(x, 0.0, "n.c.", rotation=90, ha="center", va="bottom", fontsize=7,
+                        axis.text(x, 0.02, "n.c.", ha="center", va="bottom", fontsize=7, color="dimgray",
                                   transform=axis.get_xaxis_transform())  # fmt: skip
                         continue
                     lower = min(sd, mean * 0.999) if log else sd  # keep log bars above zero
@@ -177,7 +193,7 @@ def _bar_figure(
     if physical:
         handles += [Patch(facecolor="white", edgecolor="black", label="grid (planned)"),
                     Patch(facecolor="white", edgecolor="black", hatch="//", label="physical (driven)")]  # fmt: skip
-    figure.legend(handles=handles, loc="upper right", fontsize=8, ncol=len(handles))
+    figure.legend(handles=handles, loc="upper right", fontsize=8, ncol=len(handles), frameon=False)
     figure.suptitle(f"{title} (mean ± sd over trials)", x=0.01, ha="left", fontsize=11)
     figure.tight_layout(rect=(0, 0, 1, 0.93))
     with atomic_path(path, suffix=".png") as tmp:
@@ -239,7 +255,9 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
     def environment(document: dict[str, Any]) -> str:
         return environments[id(document)]
 
+    order = _environment_order(folder, [environment(d) for d in documents])
     rows = summarise(documents, environment=environment, order=PAPER_ORDER)
+    rows.sort(key=lambda r: order.index(r["terrain"]))  # stable: strategies and models keep their order
     out = folder / "report"
     out.mkdir(exist_ok=True)
     written: dict[str, Any] = {"rows": rows, "trials": len(documents), "figures": []}
@@ -290,7 +308,7 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
     if figures:
         for stem, key, title, ylabel, log, physical_key in FIGURES:
             path = out / f"{stem}.png"
-            _bar_figure(rows, key, title, ylabel, log, physical_key, path)
+            _bar_figure(rows, key, title, ylabel, log, physical_key, path, order)
             written["figures"].append(path)
         path = out / "fig09_training_time_per_sample.png"
         shown = _training_time_figure(documents, environment, path)
