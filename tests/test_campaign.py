@@ -377,3 +377,19 @@ def test_a_physics_trial_is_the_same_in_the_main_process_a_worker_and_on_ray(tmp
     remote = json.loads((tmp_path / "ray" / "trials" / trials[0].id / "metrics.json").read_text())
     assert stable(worker) == stable(remote) == stable(in_process)
     assert worker["physical_distance_m"][-1] > 0 and len(worker["samples"]) == 12
+
+
+def test_a_user_strategy_from_a_file_runs_in_a_campaign(tmp_path):
+    from tests.test_cli import _readme_plugin
+
+    (tmp_path / "my_strategy.py").write_text(_readme_plugin())
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "mode = 'grid'\nsamples = 14\nrender = false\nterrains = ['parabola']\nmodels = ['gp']\nseeds = [0, 1]\n"
+        f"[[strategies]]\nname = '{tmp_path / 'my_strategy.py'}:MostUncertainNeighbour'\nlabel = 'mine'\n"
+    )
+    trials = load_campaign(path)
+    outcome = run_campaign(trials, tmp_path / "out", workers=2, progress=False)
+    assert sorted(outcome["finished"]) == ["parabola-gp-mine-seed0", "parabola-gp-mine-seed1"]
+    document = json.loads((tmp_path / "out" / "trials" / "parabola-gp-mine-seed0" / "metrics.json").read_text())
+    assert document["strategy"].endswith("my_strategy.py:MostUncertainNeighbour") and len(document["samples"]) == 14
