@@ -585,3 +585,25 @@ def test_fast_gp_keeps_its_best_point_when_a_line_search_leaves_the_finite_regio
     theta, loss = _lbfgs(objective, np.zeros(5), 100)
     assert math.isfinite(loss) and loss < _Objective(X, y)(np.zeros(5))[0]
     assert loss == pytest.approx(_Objective(X, y)(theta)[0])
+
+
+def test_bnn_learns_as_well_as_the_papers_eager_loop_on_a_small_case() -> None:
+    """The condition under which our fast loop is the default: over 3 seeds its grid RMS
+    cannot be told apart from an eager autograd + torch.optim.Adam + nn.Dropout loop's."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench", ROOT / "scripts" / "bench.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    cells = grid()
+    truth = (cells**2).sum(axis=1)
+    ours, reference = [], []
+    for seed in range(3):
+        X, y = parabola_data(60, seed=seed)
+        model = make("bnn", seed=seed, iterations=3000, mc_samples=200)
+        model.fit(X, y)
+        ours.append(float(np.sqrt(np.mean((model.predict(cells)[0] - truth) ** 2))))
+        mean, _ = bench.reference_bnn_step(X, y, cells, 3000, 200, seed)
+        reference.append(float(np.sqrt(np.mean((mean - truth) ** 2))))
+    pooled = math.sqrt((np.var(ours) + np.var(reference)) / 2)
+    assert abs(np.mean(ours) - np.mean(reference)) < 2 * pooled + 0.01, (ours, reference)
