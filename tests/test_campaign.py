@@ -391,5 +391,10 @@ def test_a_user_strategy_from_a_file_runs_in_a_campaign(tmp_path):
     trials = load_campaign(path)
     outcome = run_campaign(trials, tmp_path / "out", workers=2, progress=False)
     assert sorted(outcome["finished"]) == ["parabola-gp-mine-seed0", "parabola-gp-mine-seed1"]
-    document = json.loads((tmp_path / "out" / "trials" / "parabola-gp-mine-seed0" / "metrics.json").read_text())
-    assert document["strategy"].endswith("my_strategy.py:MostUncertainNeighbour") and len(document["samples"]) == 14
+    document = json.loads(
+        (tmp_path / "out" / "trials" / "parabola-gp-mine-seed0" / "metrics.json").read_text()
+    )
+    assert (
+        document["strategy"].endswith("my_strategy.py:MostUncertainNeighbour")
+        and len(document["samples"]) == 14
+    )

@@ -42,16 +42,20 @@ def _group_gone(pgid: int, timeout: float = 30.0) -> bool:
     return False
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_run_stopped_by_ctrl_c_or_sigterm_exits_cleanly_and_keeps_its_log(tmp_path, signum):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_a_run_stopped_by_ctrl_c_sigterm_or_sigkill_keeps_its_log(tmp_path, signum):
     out = tmp_path / "run"
     process = subprocess.Popen([*RUN, "--quiet", "--out", str(out)], stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: (out / "run.mcap").exists() and (out / "run.mcap").stat().st_size > 200_000)
     process.send_signal(signum)
     _, stderr = process.communicate(timeout=120)
-    assert process.returncode == 130, stderr
-    assert "Traceback" not in stderr and "run interrupted" in stderr and str(out / "run.mcap") in stderr
+    if signum == signal.SIGKILL:
+        assert process.returncode == -signal.SIGKILL
+    else:
+        assert process.returncode == 130, stderr
+        assert "Traceback" not in stderr and "run interrupted" in stderr and str(out / "run.mcap") in stderr
     assert not (out / "metrics.json").exists()
+    assert not list(out.glob(".*.tmp")) or signum == signal.SIGKILL  # a clean stop leaves no temporary file
     # The log so far is readable, and the folder is not silently reused.
     assert main(["report", str(out)]) == 0
     again = subprocess.run([*RUN, "--quiet", "--out", str(out)], capture_output=True, text=True, timeout=300)
