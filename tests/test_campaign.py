@@ -160,9 +160,12 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
-@pytest.fixture()
-def ray_head(tmp_path_factory, monkeypatch):
-    """A real single-node Ray cluster on 127.0.0.1, with its own token and temp folder."""
+@pytest.fixture(scope="module")
+def ray_head():
+    """A real single-node Ray cluster on 127.0.0.1, with its own token and temp folder.
+
+    One per module: a Ray client keeps the first token it loads, so every test that
+    connects must meet the same head."""
     import os
     import secrets
     import shutil
@@ -178,7 +181,8 @@ def ray_head(tmp_path_factory, monkeypatch):
     home = Path(tempfile.mkdtemp(prefix="rs-ray-", dir="/tmp"))  # Ray's socket paths must stay short
     token = home / "token"
     token.write_text(secrets.token_hex(32))
-    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
+    previous_token = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
     port = _free_port()
     ray_cli = Path(sys.executable).with_name("ray")
     process = subprocess.Popen(
@@ -205,6 +209,10 @@ def ray_head(tmp_path_factory, monkeypatch):
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
         shutil.rmtree(home, ignore_errors=True)
+        if previous_token is None:
+            os.environ.pop("RAY_AUTH_TOKEN_PATH", None)
+        else:
+            os.environ["RAY_AUTH_TOKEN_PATH"] = previous_token
 
 
 def test_the_ray_backend_on_a_real_local_head_gives_the_local_backends_results(tmp_path, campaign, ray_head):

@@ -23,6 +23,13 @@ CAMPAIGN = (
 )
 
 
+def _interruptible() -> None:
+    """Child set-up: a background shell starts jobs with SIGINT ignored, and Python then
+    installs no Ctrl-C handler; restore the default so that the test sees what a terminal
+    user sees."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _wait_for(predicate, timeout: float = 240.0) -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
@@ -45,7 +52,9 @@ def _group_gone(pgid: int, timeout: float = 30.0) -> bool:
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_a_run_stopped_by_ctrl_c_sigterm_or_sigkill_keeps_its_log(tmp_path, signum):
     out = tmp_path / "run"
-    process = subprocess.Popen([*RUN, "--quiet", "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [*RUN, "--quiet", "--out", str(out)], stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible
+    )
     _wait_for(lambda: (out / "run.mcap").exists() and (out / "run.mcap").stat().st_size > 200_000)
     process.send_signal(signum)
     _, stderr = process.communicate(timeout=120)
@@ -130,7 +139,9 @@ def _campaign(tmp_path: Path) -> tuple[list[str], Path]:
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm", "sigkill"])
 def test_a_stopped_campaign_leaves_no_worker_behind_and_resumes(tmp_path, how):
     command, out = _campaign(tmp_path)
-    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    process = subprocess.Popen(
+        command, stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_interruptible
+    )
     _wait_for(lambda: bool(list((out / "trials").glob("*/metrics.json"))))
     if how == "ctrl-c":
         os.killpg(process.pid, signal.SIGINT)  # the terminal sends it to the whole group
