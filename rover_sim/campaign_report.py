@@ -155,14 +155,14 @@ def _bar_figure(
     lines = math.ceil(len(environments) / columns)
     figure, axes = plt.subplots(lines, columns, figsize=(5.2 * columns, 3.6 * lines), squeeze=False)
     colour = {m: MODEL_COLOURS.get(m, OTHER_COLOURS[i % len(OTHER_COLOURS)]) for i, m in enumerate(models)}
-    slots = len(models) * len(kinds)
-    width = 0.8 / slots
     for axis, environment in zip(axes.flat, environments, strict=False):
         group = {(r["strategy"], r["model"]): r for r in rows if r["terrain"] == environment}
         strategies = _ordered([s for s, _ in group], PAPER_ORDER)
+        here = [m for m in models if any(m == model for _, model in group)]  # no empty slots
+        width = 0.8 / (len(here) * len(kinds))
         top = 0.0
         for position, strategy in enumerate(strategies):
-            for m_index, model in enumerate(models):
+            for m_index, model in enumerate(here):
                 row = group.get((strategy, model))
                 for k_index, (kind, row_key) in enumerate(kinds):
                     x = position - 0.4 + width * (m_index * len(kinds) + k_index + 0.5)
