@@ -386,13 +386,18 @@ def _ray_results(
         ) from None
     try:
         task = ray.remote(num_cpus=1, max_retries=1)(_run_trial_detached)
-        waiting = [task.remote(trial, 1) for trial in pending]
+        trial_of = {task.remote(trial, 1): trial for trial in pending}
+        waiting = list(trial_of)
         while waiting:
             done, waiting = ray.wait(waiting, num_returns=1)
             try:
                 trial_id, files, record = ray.get(done[0])
-            except ray.exceptions.RayError as error:  # the task's worker or node died twice
-                raise RuntimeError(f"a Ray task was lost: {error}") from error
+            except ray.exceptions.RayError as error:  # its worker or node died, retry included
+                trial = trial_of[done[0]]
+                trial_id, files = trial.id, None
+                record = {"id": trial.id, "config": dataclasses.asdict(trial.config),
+                          "error": f"the Ray task was lost: {type(error).__name__}: {error}".splitlines()[0],
+                          "traceback": str(error)}  # fmt: skip
             if record is not None:
                 _record_failure(trials_dir, record)
                 yield trial_id, record["error"]

@@ -406,3 +406,23 @@ def test_a_user_strategy_from_a_file_runs_in_a_campaign(tmp_path):
         document["strategy"].endswith("my_strategy.py:MostUncertainNeighbour")
         and len(document["samples"]) == 14
     )
+
+
+def test_a_ray_task_whose_worker_dies_is_recorded_as_failed_and_the_rest_finish(tmp_path, ray_head):
+    (tmp_path / "crash.py").write_text(
+        "import os\n\nclass Crash:\n    def reset(self, grid, start, rng):\n        pass\n\n"
+        "    def propose(self, observation):\n        os._exit(3)  # the worker process dies\n"
+    )
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "mode = 'grid'\nsamples = 12\nrender = false\nterrains = ['parabola']\nmodels = ['gp']\nseeds = [0]\n"
+        f"[[strategies]]\nname = 'snake'\n[[strategies]]\nname = '{tmp_path / 'crash.py'}:Crash'\nlabel = 'crash'\n"
+    )
+    outcome = run_campaign(
+        load_campaign(path), tmp_path / "out", backend="ray", ray_address=ray_head, progress=False
+    )
+    assert outcome["finished"] == ["parabola-gp-snake-seed0"] and outcome["failed"] == [
+        "parabola-gp-crash-seed0"
+    ]
+    failure = json.loads((tmp_path / "out" / "trials" / "parabola-gp-crash-seed0.failed.json").read_text())
+    assert "Ray task was lost" in failure["error"]
