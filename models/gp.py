@@ -186,30 +186,34 @@ class _Objective:
         return loss, grad
 
 
-def _lbfgs(objective: _Objective, start: np.ndarray, max_iterations: int) -> tuple[np.ndarray, float]:
+def _lbfgs(objective: _Objective, start: np.ndarray, max_iterations: int) -> tuple[np.ndarray, float, float]:
     """Minimise ``objective`` from ``start`` with torch's L-BFGS (strong Wolfe line search).
 
-    Returns the best point evaluated: if a line search steps where the loss is not finite,
-    the optimisation stops there and keeps what it had. Raises NotPSDError only when the
-    start itself cannot be evaluated.
+    Returns the best point evaluated, its loss, and the loss at the start: if a line search
+    steps where the loss is not finite, the optimisation stops there and keeps what it
+    had. Raises NotPSDError only when the start itself cannot be evaluated.
     """
     objective.best = (math.inf, np.zeros(0))
-    objective(np.asarray(start, dtype=np.float64))
     theta = torch.tensor(start, dtype=torch.float64, requires_grad=True)
     optimizer = torch.optim.LBFGS(
         [theta], lr=1.0, max_iter=max_iterations, tolerance_grad=1e-5, tolerance_change=1e-9,
         history_size=10, line_search_fn="strong_wolfe",
     )  # fmt: skip
 
+    losses: list[float] = []
+
     def closure() -> torch.Tensor:
         loss, grad = objective(theta.detach().numpy())
+        losses.append(loss)
         theta.grad = torch.from_numpy(grad)
         return torch.tensor(loss, dtype=torch.float64)
 
     with contextlib.suppress(NotPSDError):
-        optimizer.step(closure)
+        optimizer.step(closure)  # its first evaluation is the start
     loss, best = objective.best
-    return best, loss
+    if not losses or not math.isfinite(loss):
+        raise NotPSDError(f"the marginal likelihood cannot be evaluated at the start {list(start)}")
+    return best, loss, losses[0]
 
 
 class _Posterior:
@@ -304,19 +308,27 @@ class GPModel(Model):
             else None
         )
         candidates: list[tuple[float, str, np.ndarray]] = []
-        if warm is not None:
-            theta, loss = _lbfgs(objective, warm, self.max_iterations)
-            candidates.append((loss, "warm", theta))
-        restart = warm is None or self._fits % self.restart_every == 0
-        if not restart and objective.loss_or_inf(cold) < objective.loss_or_inf(warm):
-            restart = True  # the data moved away from the warm start
+
+        def attempt(start: np.ndarray, path: str) -> float:
+            """Optimise from ``start``; returns the loss at the start (inf if unusable)."""
+            try:
+                theta, loss, at_start = _lbfgs(objective, start, self.max_iterations)
+            except NotPSDError:
+                return math.inf
+            candidates.append((loss, path, theta))
+            return at_start
+
+        warm_start_loss = attempt(warm, "warm") if warm is not None else math.inf
+        restart = (
+            not candidates
+            or self._fits % self.restart_every == 0
+            or objective.loss_or_inf(cold) < warm_start_loss  # the data moved away from the warm start
+        )
         if restart:
-            theta, loss = _lbfgs(objective, cold, self.max_iterations)
-            candidates.append((loss, "cold", theta))
-        finite = [c for c in candidates if math.isfinite(c[0])]
-        if not finite:
-            raise NotPSDError("no finite optimum")
-        loss, path, theta = min(finite, key=lambda c: c[0])
+            attempt(cold, "cold")
+        if not candidates:
+            raise NotPSDError("no start gave a finite marginal likelihood")
+        loss, path, theta = min(candidates, key=lambda c: c[0])
         self._model, self._d = _Posterior(X, theta, objective), X.shape[1]
         self._theta, self._fitted_n = theta, X.shape[0]
         self.last_loss, self.last_jitter, self.last_path = loss, None, path

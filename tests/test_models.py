@@ -582,7 +582,7 @@ def test_fast_gp_keeps_its_best_point_when_a_line_search_leaves_the_finite_regio
         return real(theta)
 
     objective._evaluate = cliff  # type: ignore[method-assign]
-    theta, loss = _lbfgs(objective, np.zeros(5), 100)
+    theta, loss, _ = _lbfgs(objective, np.zeros(5), 100)
     assert math.isfinite(loss) and loss < _Objective(X, y)(np.zeros(5))[0]
     assert loss == pytest.approx(_Objective(X, y)(theta)[0])
 
