@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from rover_sim.errors import UserError
-from rover_sim.tables import environment_label, markdown_table, strategy_label, summarise
+from rover_sim.figures import new_figure, save_figure
+from rover_sim.tables import environment_label, finite_values, markdown_table, strategy_label, summarise
 from terrains.atomic import atomic_path
 
 __all__ = ["load_results", "write_campaign_report", "PAPER_ORDER"]
@@ -115,12 +116,8 @@ def _environment_order(folder: Path, present: list[str]) -> list[str]:
     return _ordered(present, list(dict.fromkeys(listed)) or PAPER_ENVIRONMENTS)
 
 
-def _finite(values: Sequence[float | None]) -> list[float]:
-    return [float(v) for v in values if v is not None and math.isfinite(v)]
-
-
 def _stats(values: Sequence[float | None]) -> tuple[float, float, int]:
-    finite = _finite(values)
+    finite = finite_values(values)
     if not finite:
         return math.nan, math.nan, 0
     return float(np.mean(finite)), float(np.std(finite)), len(finite)
@@ -141,10 +138,6 @@ def _bar_figure(
     path: Path,
     order: Sequence[str] = (),
 ) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
     environments = _ordered([r["terrain"] for r in rows], order)
@@ -153,7 +146,8 @@ def _bar_figure(
     kinds = [("grid", key)] + ([("physical", physical_key)] if physical else [])
     columns = min(3, len(environments))
     lines = math.ceil(len(environments) / columns)
-    figure, axes = plt.subplots(lines, columns, figsize=(5.2 * columns, 3.6 * lines), squeeze=False)
+    figure = new_figure(5.2 * columns, 3.6 * lines)
+    axes = figure.subplots(lines, columns, squeeze=False)
     colour = {m: MODEL_COLOURS.get(m, OTHER_COLOURS[i % len(OTHER_COLOURS)]) for i, m in enumerate(models)}
     for axis, environment in zip(axes.flat, environments, strict=False):
         group = {(r["strategy"], r["model"]): r for r in rows if r["terrain"] == environment}
@@ -193,21 +187,14 @@ def _bar_figure(
     if physical:
         handles += [Patch(facecolor="white", edgecolor="black", label="grid (planned)"),
                     Patch(facecolor="white", edgecolor="black", hatch="//", label="physical (driven)")]  # fmt: skip
-    figure.legend(handles=handles, loc="upper right", fontsize=8, ncol=len(handles), frameon=False)
+    figure.legend(handles=handles, loc="outside upper right", fontsize=8, ncol=len(handles), frameon=False)
     figure.suptitle(f"{title} (mean ± sd over trials)", x=0.01, ha="left", fontsize=11)
-    figure.tight_layout(rect=(0, 0, 1, 0.93))
-    with atomic_path(path, suffix=".png") as tmp:
-        figure.savefig(tmp, dpi=110, format="png")
-    plt.close(figure)
+    save_figure(figure, path, 110)
 
 
 def _training_time_figure(documents: list[dict[str, Any]], environment: Callable[[dict[str, Any]], str],
                           path: Path) -> str:  # fmt: skip
     """Fig. 9: fit time against samples in one trial per model; returns what it shows."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     def preference(document: dict[str, Any]) -> tuple[Any, ...]:
         return (environment(document) != "lunar-3km", strategy_label(document) != "AL-nn",
@@ -216,7 +203,8 @@ def _training_time_figure(documents: list[dict[str, Any]], environment: Callable
     best = min(documents, key=preference)
     chosen = [d for d in documents if environment(d) == environment(best)
               and strategy_label(d) == strategy_label(best) and d["seed"] == best["seed"]]  # fmt: skip
-    figure, axis = plt.subplots(figsize=(6.4, 3.8))
+    figure = new_figure(6.4, 3.8)
+    axis = figure.subplots()
     for document in sorted(chosen, key=lambda d: (d["model"] != "gp", d["model"])):
         times = np.array([np.nan if t is None else t for t in document["fit_seconds"]], dtype=float)
         samples = np.arange(1, len(times) + 1)
@@ -229,10 +217,7 @@ def _training_time_figure(documents: list[dict[str, Any]], environment: Callable
     axis.set_title(f"Training time per sample: {shown}", fontsize=10)
     axis.grid(alpha=0.3, which="both")
     axis.legend(fontsize=8)
-    figure.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        figure.savefig(tmp, dpi=110, format="png")
-    plt.close(figure)
+    save_figure(figure, path, 110)
     return shown
 
 
@@ -280,8 +265,8 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
     trial_lines = []
     for d in sorted(documents, key=lambda d: d["_trial"]):
         convergence = d["convergence"]
-        fits = _finite(d["fit_seconds"])
-        rms = _finite(d["rms"])
+        fits = finite_values(d["fit_seconds"])
+        rms = finite_values(d["rms"])
         trial_lines.append([
             d["_trial"], environment(d), d["terrain"], d["model"], strategy_label(d), d["seed"], d["mode"],
             d.get("noise_variance", 0.0), len(d["samples"]), convergence["converged"],

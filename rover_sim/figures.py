@@ -26,7 +26,7 @@ import numpy as np
 
 from terrains.atomic import atomic_path
 
-__all__ = ["run_figures", "grid_image", "FIGURE_NAMES"]
+__all__ = ["run_figures", "grid_image", "FIGURE_NAMES", "new_figure", "save_figure"]
 
 #: Files `run_figures` writes, in order.
 FIGURE_NAMES = ("maps.png", "curves.png", "trajectory.png")
@@ -107,7 +107,7 @@ def run_figures(
     )
     written = []
     for name, figure in zip(FIGURE_NAMES, figures, strict=True):
-        written.append(_save_atomic(figure, out_dir / name, dpi))
+        written.append(save_figure(figure, out_dir / name, dpi))
     return written
 
 
@@ -228,7 +228,7 @@ def _spacing_from(grid_xy: np.ndarray, cells: np.ndarray) -> float:
     return float((grid_xy[b, 0] - grid_xy[a, 0]) / (cols[b] - cols[a]))
 
 
-def _new_figure(width_in: float, height_in: float) -> Any:
+def new_figure(width_in: float, height_in: float) -> Any:
     """A standalone figure with an Agg canvas: no pyplot, no backend switch."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -238,7 +238,7 @@ def _new_figure(width_in: float, height_in: float) -> Any:
     return figure
 
 
-def _save_atomic(figure: Any, path: Path, dpi: int) -> Path:
+def save_figure(figure: Any, path: Path, dpi: int) -> Path:
     """Render to a temporary file beside ``path``, then rename it into place."""
     with atomic_path(path) as temporary:
         figure.savefig(temporary, dpi=dpi, format="png")
@@ -329,7 +329,7 @@ def _maps_figure(run: _RunView, field_label: str) -> Any:
     """Paper Figs 5-7: truth, mean, variance and |error| over the planning grid."""
     from matplotlib.colors import Normalize
 
-    figure = _new_figure(10.0, 2 * 3.8 * run.aspect + 1.4)
+    figure = new_figure(10.0, 2 * 3.8 * run.aspect + 1.4)
     axes = figure.subplots(2, 2, sharex=True, sharey=True)
     truth = run.image(run.truth)
     mean = run.image(run.mean)
@@ -401,7 +401,7 @@ def _maps_figure(run: _RunView, field_label: str) -> Any:
 
 def _curves_figure(run: _RunView) -> Any:
     """RMS error and mean variance vs samples (log y), and distance travelled."""
-    figure = _new_figure(11.0, 4.6)
+    figure = new_figure(11.0, 4.6)
     ax_error, ax_distance = figure.subplots(1, 2)
     x = run.sample_number
     rms = run.series("rms")
@@ -511,7 +511,7 @@ def _trajectory_figure(
     """Overhead map: planned waypoints and driven path over the field or the terrain."""
     from matplotlib.lines import Line2D
 
-    figure = _new_figure(8.0, 6.0 * run.aspect + 1.6)
+    figure = new_figure(8.0, 6.0 * run.aspect + 1.6)
     ax = figure.subplots()
     if elevation is not None:
         values = np.asarray(elevation.values, dtype=np.float64)
@@ -684,7 +684,7 @@ def comparison_figure(
         labels: the strategy label of each document, same order.
         path: the PNG to write.
     """
-    figure = _new_figure(13.0, 5.0)
+    figure = new_figure(13.0, 5.0)
     curves, bars = figure.subplots(1, 2, gridspec_kw={"width_ratios": [3, 2]})
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for document, label in zip(documents, labels, strict=True):
@@ -723,4 +723,4 @@ def comparison_figure(
     figure.suptitle(
         f"{first['terrain']} | {first['mode']} mode | {len({d['seed'] for d in documents})} seed(s)"
     )
-    return _save_atomic(figure, path, dpi)
+    return save_figure(figure, path, dpi)

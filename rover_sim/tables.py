@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["strategy_label", "environment_label", "summarise", "markdown_table", "mean_sd"]
+__all__ = ["strategy_label", "environment_label", "summarise", "markdown_table", "mean_sd", "finite_values"]
 
 
 def strategy_label(document: dict[str, Any]) -> str:
@@ -27,9 +27,14 @@ def environment_label(document: dict[str, Any]) -> str:
     return document["terrain"] + (" noisy" if document.get("noise_variance") else "")
 
 
+def finite_values(values: Sequence[float | None]) -> list[float]:
+    """The values that are numbers and finite (None, NaN and inf dropped)."""
+    return [float(v) for v in values if v is not None and math.isfinite(v)]
+
+
 def mean_sd(values: Sequence[float | None], digits: int = 3) -> str:
     """``mean ± sd`` of the finite values, or a dash when there are none."""
-    finite = [v for v in values if v is not None and math.isfinite(v)]
+    finite = finite_values(values)
     if not finite:
         return "—"
     return f"{np.mean(finite):.{digits}g} ± {np.std(finite):.{max(digits - 1, 1)}g}"
