@@ -26,14 +26,25 @@ Choices made here, where the paper leaves them open:
 
 Speed. The paper spends 10,000 Adam steps per sample, so the training loop dominates a
 campaign's cost. For a network this small, per-operation overhead rather than arithmetic
-sets the pace, so the loop avoids autograd and `torch.optim`: the gradient of the
-objective is written out by hand (back-propagation through four affine layers, checked
-against autograd in the tests) and Adam is applied to one flat parameter vector with the
-same update rule as `torch.optim.Adam`. Dropout masks are drawn as the gaps between
-dropped units, which are geometric with parameter p: the same Bernoulli(p) process as
-comparing uniforms with p, but about 1/p times fewer random numbers. Together these made
-a step about 3-4x cheaper than the autograd + `torch.optim.Adam` equivalent (220 points,
-CPU), and the Monte Carlo prediction about 7x cheaper than dense masks.
+sets the pace, so the loop avoids autograd and `torch.optim` and keeps the number of
+kernels per step small (about 23):
+
+* the gradient is written out by hand (checked against autograd in the tests), in
+  preallocated buffers, with activations unit-major (units, n): at these sizes an
+  (out, in) x (in, n) product is faster than the (n, in) x (in, out) one;
+* each layer's parameters are one [W | b] block and its input carries a constant row, so
+  one product gives a layer's output and one its weight and bias gradients (no bias adds
+  or sums), and the scalars of inverted dropout and of the MSE go into the products'
+  alpha instead of onto arrays;
+* dropped units are drawn as the gaps between them, which are geometric with parameter
+  p (the same Bernoulli(p) process as comparing uniforms with p, with about 1/p times
+  fewer random numbers), for many steps at once, and zeroed in place by index;
+* Adam runs on one flat parameter vector in torch's fused kernel, with the same update
+  rule as `torch.optim.Adam`.
+
+A step is about 6-7x cheaper than the eager autograd + `torch.optim.Adam` + `nn.Dropout`
+loop (220 points, one CPU thread). The Monte Carlo passes run side by side as columns of
+the same unit-major products, with the first layer computed once.
 """
 
 from __future__ import annotations
@@ -53,9 +64,10 @@ _DTYPE = torch.float32
 #: Adam's constants (torch / TF defaults).
 _BETA1, _BETA2, _EPS = 0.9, 0.999, 1e-8
 
-#: Monte Carlo passes are evaluated in chunks holding about this many hidden activations
-#: per layer (16 MiB in float32), so 1000 passes over a large grid stay small in memory.
-_CHUNK_ELEMENTS = 1 << 22
+#: Monte Carlo passes are evaluated in blocks holding about this many hidden activations
+#: per layer (4 MiB in float32), so that 1000 passes over a large grid stay small in
+#: memory while each product is still large.
+_CHUNK_ELEMENTS = 1 << 20
 
 
 # -- validation --------------------------------------------------------------------------
@@ -78,29 +90,39 @@ def _check_hidden(hidden: object) -> tuple[int, ...]:
 
 
 class _Layout:
-    """Where each layer's weight (out, in) and bias (out,) live in one flat vector.
+    """Where each layer's parameters live in one flat vector.
 
-    All weights come first, so the L2 term touches exactly ``flat[:n_weights]``.
+    Layer l owns one contiguous (out, in + 1) block ``[W | b]``: its weight (out, in) and
+    bias (out,) side by side, so that one matrix product gives a layer's output, and one
+    its weight and bias gradients, when the layer's input carries a constant extra row.
     """
 
     def __init__(self, sizes: tuple[int, ...]) -> None:
         self.sizes = sizes
-        self.weight_shapes = [
-            (fan_out, fan_in) for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True)
+        self.block_shapes = [
+            (fan_out, fan_in + 1) for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True)
         ]
-        self.n_weights = sum(fan_out * fan_in for fan_out, fan_in in self.weight_shapes)
-        self.size = self.n_weights + sum(sizes[1:])
+        self.size = sum(rows * columns for rows, columns in self.block_shapes)
+
+    def blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        """Views of `flat` (size,) as each layer's (out, in + 1) block [W | b]."""
+        views, offset = [], 0
+        for rows, columns in self.block_shapes:
+            views.append(flat[offset : offset + rows * columns].view(rows, columns))
+            offset += rows * columns
+        return views
 
     def split(self, flat: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-        """Views of `flat` (size,) as per-layer weights (out, in) and biases (out,)."""
-        weights, biases, offset = [], [], 0
-        for fan_out, fan_in in self.weight_shapes:
-            weights.append(flat[offset : offset + fan_out * fan_in].view(fan_out, fan_in))
-            offset += fan_out * fan_in
-        for fan_out, _ in self.weight_shapes:
-            biases.append(flat[offset : offset + fan_out])
-            offset += fan_out
-        return weights, biases
+        """Views of `flat` as per-layer weights (out, in) and biases (out,)."""
+        blocks = self.blocks(flat)
+        return [block[:, :-1] for block in blocks], [block[:, -1] for block in blocks]
+
+    def weight_indicator(self) -> torch.Tensor:
+        """(size,) float: 1 where `flat` holds a weight, 0 where it holds a bias."""
+        indicator = torch.ones(self.size, dtype=_DTYPE)
+        for block in self.blocks(indicator):
+            block[:, -1] = 0.0
+        return indicator
 
 
 def _drop_positions(count: int, p: float, generator: torch.Generator) -> torch.Tensor:
@@ -124,106 +146,168 @@ def _drop_positions(count: int, p: float, generator: torch.Generator) -> torch.T
     return ends[:kept].to(torch.int64).sub_(1)
 
 
-class _MaskStream:
-    """Inverted-dropout masks for successive training steps (kept: 1/(1-p), dropped: 0).
+class _DropStream:
+    """Which hidden units each training step drops: per step, one index tensor per layer.
 
-    Masks are drawn for a block of steps at once, as one long Bernoulli(p) process over all
-    the block's units (exact, by `_drop_positions`), so that a step costs a few views
-    instead of a dozen small random-number kernels. `next` gives one (n, width) mask per
-    hidden layer.
+    The drops are drawn for a block of steps at once, as one long Bernoulli(p) process
+    over all the block's units (exact, by `_drop_positions`), and cut into per-step,
+    per-layer pieces with a few whole-block operations, so that a step costs a tuple
+    lookup instead of a dozen small random-number kernels. Step s's piece for layer l
+    holds flat indices into that layer's (width, n) unit-major activations, ascending.
     """
 
-    #: About this many mask entries per block (8 MiB of float32).
+    #: About this many units per block (the index arrays hold about p times as many).
     BLOCK_ELEMENTS = 1 << 21
 
     def __init__(self, n: int, widths: tuple[int, ...], p: float, generator: torch.Generator) -> None:
         self.n, self.widths, self.p, self.generator = n, widths, p, generator
         self.per_step = n * sum(widths)
         self.block = max(1, self.BLOCK_ELEMENTS // self.per_step)
-        self.offsets = np.cumsum([0, *(n * w for w in widths)]).tolist()
-        self._layers: list[torch.Tensor] = []
-        self._used = self.block
-
-    def _refill(self) -> None:
-        total = self.block * self.per_step
-        keep = torch.full((total,), 1.0 / (1.0 - self.p), dtype=_DTYPE)
-        keep.index_fill_(0, _drop_positions(total, self.p, self.generator), 0.0)
-        rows = keep.view(self.block, self.per_step)
-        self._layers = [
-            rows[:, start:stop].view(self.block, self.n, width)
-            for start, stop, width in zip(self.offsets[:-1], self.offsets[1:], self.widths, strict=True)
-        ]
+        # Where each (step, layer) segment of the block's units starts, in order.
+        within = torch.tensor(np.cumsum([0, *(n * w for w in widths[:-1])]), dtype=torch.int64)
+        steps = torch.arange(self.block, dtype=torch.int64) * self.per_step
+        self._starts = (steps[:, None] + within[None, :]).reshape(-1)
+        self._bounds = torch.cat([self._starts, torch.tensor([self.block * self.per_step])])
+        self._steps: list[tuple[torch.Tensor, ...]] = []
         self._used = 0
 
-    def next(self) -> list[torch.Tensor]:
-        if self._used == self.block:
+    def _refill(self) -> None:
+        positions = _drop_positions(self.block * self.per_step, self.p, self.generator)
+        counts = torch.searchsorted(positions, self._bounds).diff()
+        segment = torch.repeat_interleave(torch.arange(len(counts)), counts)
+        local = positions - self._starts[segment]
+        pieces = torch.split(local, counts.tolist())
+        layers = len(self.widths)
+        self._steps = [tuple(pieces[s * layers : (s + 1) * layers]) for s in range(self.block)]
+        self._used = 0
+
+    def next(self) -> tuple[torch.Tensor, ...]:
+        if self._used == len(self._steps):
             self._refill()
-        step = self._used
+        step = self._steps[self._used]
         self._used += 1
-        return [layer[step] for layer in self._layers]
+        return step
 
 
-def _remaining_layers(
-    h: torch.Tensor,
-    weights: list[torch.Tensor],
-    biases: list[torch.Tensor],
-    p: float,
-    generator: torch.Generator | None,
-) -> torch.Tensor:
-    """Layers after the first, on hidden activations h (..., m, width); returns (..., m, 1).
+def _with_bias_row(units: torch.Tensor, value: float) -> torch.Tensor:
+    """(width, k) activations with one more constant row `value` below: (width + 1, k)."""
+    stored = torch.empty(units.shape[0] + 1, units.shape[1], dtype=_DTYPE)
+    stored[:-1] = units
+    stored[-1] = value
+    return stored
 
-    With p > 0, each layer's input units are zeroed independently with probability p (in
-    place: h must be owned by the caller); the 1/(1-p) rescaling must be in `weights`.
+
+class _Backprop:
+    """The objective's gradient for one full batch, by hand, in preallocated buffers.
+
+    Activations are unit-major, (units, n): a layer is then one (out, in + 1) x (in + 1, n)
+    product, which is faster than the (n, in) x (in, out) one at these sizes. Each layer's
+    input carries one extra constant row that multiplies the bias column of its block, so a
+    single product also gives the weight and bias gradients together.
+
+    Dropout. A hidden layer stores g = keep * sigmoid(z) with a 0/1 keep mask, made by
+    zeroing the step's dropped units in place; the inverted dropout scale c = 1/(1-p) is
+    applied as the alpha of the next product (the constant row is 1/c, so the bias is not
+    scaled). Since keep * s * (1 - s) = g * (1 - g) for a 0/1 mask, the backward pass needs
+    only g: delta_below = c * sigmoid_backward(W^T delta, g). The factors c and 2/n are
+    carried as scalars into the products' alpha, not applied to arrays.
     """
-    last = len(weights) - 1
-    for layer, (weight, bias) in enumerate(zip(weights, biases, strict=True)):
-        if p > 0.0:
-            assert generator is not None
-            h.view(-1).index_fill_(0, _drop_positions(h.numel(), p, generator), 0.0)
-        h = torch.matmul(h, weight.t()).add_(bias)
-        if layer < last:
-            h.sigmoid_()
-    return h
+
+    def __init__(
+        self,
+        layout: _Layout,
+        params: torch.Tensor,
+        grad: torch.Tensor,
+        x: torch.Tensor,
+        target: torch.Tensor,
+        p: float,
+    ) -> None:
+        n, d = x.shape
+        self.n = n
+        scale = 1.0 / (1.0 - p)
+        self.blocks, self.grad_blocks = layout.blocks(params), layout.blocks(grad)
+        # The transposed weights W^T (in, out) of every layer after the first, as views.
+        self.weights_t = [block[:, :-1].t() for block in self.blocks[1:]]
+        hidden = [
+            _with_bias_row(torch.empty(width, n, dtype=_DTYPE), 1.0 / scale) for width in layout.sizes[1:-1]
+        ]
+        self.inputs = [_with_bias_row(x.t(), 1.0), *hidden]  # each layer's stored input, (in + 1, n)
+        self.inputs_t = [stored.t() for stored in self.inputs]
+        self.units = [stored[:-1] for stored in hidden]  # the g rows each hidden layer writes
+        self.flat_units = [units.view(-1) for units in self.units]  # contiguous: first rows
+        self.alphas = [1.0] + [scale] * len(hidden)  # true input = alpha * stored input
+        self.target = target.reshape(1, n)
+        self.residual = torch.empty(1, n, dtype=_DTYPE)
+
+    def __call__(self, drops: Sequence[torch.Tensor] | None) -> torch.Tensor:
+        """Write the MSE term's gradient into `grad`; returns the (1, n) residuals y_hat - y.
+
+        `drops` holds each hidden layer's dropped units (flat indices into its (width, n)
+        activations, as from `_DropStream`), or is None for no dropout.
+        """
+        blocks, inputs, alphas = self.blocks, self.inputs, self.alphas
+        for layer, units in enumerate(self.units):
+            torch.addmm(units, blocks[layer], inputs[layer], beta=0.0, alpha=alphas[layer], out=units)
+            units.sigmoid_()
+            if drops is not None:
+                self.flat_units[layer].index_fill_(0, drops[layer], 0.0)
+        # residual = y_hat - y in one product: beta = -1 on the target.
+        torch.addmm(self.target, blocks[-1], inputs[-1], beta=-1.0, alpha=alphas[-1], out=self.residual)
+        delta, factor = self.residual, 2.0 / self.n  # true delta = factor * delta
+        for layer in range(len(blocks) - 1, -1, -1):
+            grad_block = self.grad_blocks[layer]
+            torch.addmm(
+                grad_block,
+                delta,
+                self.inputs_t[layer],
+                beta=0.0,
+                alpha=factor * alphas[layer],
+                out=grad_block,
+            )
+            if layer == 0:
+                break
+            back = torch.mm(self.weights_t[layer - 1], delta)
+            delta = torch.ops.aten.sigmoid_backward(back, self.units[layer - 1])
+            factor *= alphas[layer]
+        return self.residual
 
 
-def _objective_gradient(
-    weights: list[torch.Tensor],
-    biases: list[torch.Tensor],
-    x: torch.Tensor,
-    target: torch.Tensor,
-    masks: list[torch.Tensor] | None,
-    grad_weights: list[torch.Tensor],
-    grad_biases: list[torch.Tensor],
-) -> torch.Tensor:
-    """Gradient of the MSE term for one full batch, written into the grad views.
+class _MonteCarlo:
+    """Dropout forward passes through the layers after the first, `passes` at a time.
 
-    x is (n, d), target (n, 1); masks are per hidden layer (n, width) or None. Returns the
-    (n, 1) residuals y_hat - y. The L2 term's gradient is added by the caller.
+    The passes sit side by side as columns, unit-major as in training: one
+    (out, in + 1) x (in + 1, passes * m) product per layer, in buffers allocated once and
+    small enough to stay in cache. Each hidden layer's units are zeroed independently
+    with probability p; the 1/(1-p) scale goes into the next product's alpha, with a
+    bias row of (1 - p) so that the bias is not scaled.
     """
-    n = x.shape[0]
-    layers = len(weights)
-    inputs = [x]  # the input of each layer (after dropout)
-    sigmoids = []  # each hidden layer's sigmoid output (before dropout)
-    h = x
-    for layer in range(layers - 1):
-        s = torch.addmm(biases[layer], h, weights[layer].t()).sigmoid_()
-        sigmoids.append(s)
-        h = s * masks[layer] if masks is not None else s
-        inputs.append(h)
-    residual = torch.addmm(biases[-1], h, weights[-1].t()).sub_(target)
-    # d MSE / d y_hat, then back through each layer: dW = delta^T h_in, db = sum(delta),
-    # and for the layer below: delta = (delta W) * mask * s * (1 - s).
-    delta = residual * (2.0 / n)
-    for layer in range(layers - 1, -1, -1):
-        torch.mm(delta.t(), inputs[layer], out=grad_weights[layer])
-        torch.sum(delta, dim=0, out=grad_biases[layer])
-        if layer == 0:
-            break
-        back = delta @ weights[layer]
-        if masks is not None:
-            back.mul_(masks[layer - 1])
-        delta = torch.ops.aten.sigmoid_backward(back, sigmoids[layer - 1])  # back * s * (1 - s)
-    return residual
+
+    def __init__(self, first: torch.Tensor, blocks: list[torch.Tensor], passes: int, p: float) -> None:
+        self.first, self.blocks, self.passes, self.p = first, blocks, passes, p
+        self.scale = 1.0 / (1.0 - p)
+        columns = passes * first.shape[1]
+        widths = [first.shape[0]] + [block.shape[0] for block in blocks[:-1]]
+        self.stored = [torch.empty(width + 1, columns, dtype=_DTYPE) for width in widths]
+        for stored in self.stored:
+            stored[-1] = 1.0 / self.scale
+        # The first rows of a row-major buffer are contiguous: flat views for the drops.
+        self.units = [stored[:-1] for stored in self.stored]
+
+    def __call__(self, generator: torch.Generator | None) -> torch.Tensor:
+        """One block of passes: (passes, m) network outputs."""
+        width, m = self.first.shape
+        self.units[0].view(width, self.passes, m).copy_(self.first.unsqueeze(1))
+        last = len(self.blocks) - 1
+        for layer, block in enumerate(self.blocks):
+            stored, units = self.stored[layer], self.units[layer].view(-1)
+            if self.p > 0.0:
+                assert generator is not None
+                units.index_fill_(0, _drop_positions(units.numel(), self.p, generator), 0.0)
+            if layer == last:
+                return torch.mm(block, stored).mul_(self.scale).view(self.passes, m)
+            following = self.units[layer + 1]
+            torch.addmm(following, block, stored, beta=0.0, alpha=self.scale, out=following).sigmoid_()
+        raise AssertionError("a network has at least one layer after the first")
 
 
 #: torch's fused Adam kernel (the one behind ``torch.optim.Adam(fused=True)``), one kernel
@@ -349,23 +433,23 @@ class BNNModel(Model):
         target = torch.from_numpy(y).to(_DTYPE).unsqueeze(1)
         n = x.shape[0]
 
-        weights, biases = layout.split(params)
         grad = torch.zeros_like(params)
-        grad_weights, grad_biases = layout.split(grad)
-        weight_params, weight_grad = params[: layout.n_weights], grad[: layout.n_weights]
+        weight_indicator = layout.weight_indicator()
+        l2_slopes = weight_indicator * (2.0 * self.l2)  # d/dw of l2 * sum(w^2); biases: 0
+        backprop = _Backprop(layout, params, grad, x, target, self.dropout)
         optimizer = _Adam(params, self.learning_rate)
-        p, widths, generator = self.dropout, self.hidden, self._generator
-        masks_stream = _MaskStream(n, widths, p, generator) if p > 0.0 else None
+        p, generator = self.dropout, self._generator
+        drop_stream = _DropStream(n, self.hidden, p, generator) if p > 0.0 else None
         residual = torch.zeros(())
         # Lean loop: every gradient entry is overwritten each step (no zeroing needed),
         # and nothing leaves torch until the loop ends.
         with torch.no_grad():
             for _ in range(self.iterations):
-                masks = masks_stream.next() if masks_stream is not None else None
-                residual = _objective_gradient(weights, biases, x, target, masks, grad_weights, grad_biases)
-                weight_grad.add_(weight_params, alpha=2.0 * self.l2)  # d/dw of l2 * sum(w^2)
+                residual = backprop(drop_stream.next() if drop_stream is not None else None)
+                grad.addcmul_(params, l2_slopes)
                 optimizer.step(grad)
-            loss = float(residual.square().mean()) + self.l2 * float(weight_params.square().sum())
+            penalty = float(params.square().mul_(weight_indicator).sum())
+            loss = float(residual.square().mean()) + self.l2 * penalty
         if not math.isfinite(loss) or not bool(torch.isfinite(params).all()):
             self._layout, self._params = None, None  # never predict from diverged weights
             raise ModelError(
@@ -386,27 +470,23 @@ class BNNModel(Model):
         m = X.shape[0]
         if m == 0:
             return np.zeros(0), np.zeros(0)
-        weights, biases = self._layout.split(self._params)
-        x = torch.from_numpy(X).to(_DTYPE)
+        blocks = self._layout.blocks(self._params)
+        inputs = _with_bias_row(torch.from_numpy(X).to(_DTYPE).t(), 1.0)
         p = self.dropout
         with torch.no_grad():
             # The first layer sees the same inputs in every pass: compute it once.
-            first = torch.addmm(biases[0], x, weights[0].t()).sigmoid_()
+            first = torch.mm(blocks[0], inputs).sigmoid_()
             if p == 0.0:
                 # Without dropout every pass is the same: one pass, zero variance.
-                mean = _remaining_layers(first, weights[1:], biases[1:], 0.0, None).squeeze(1)
+                mean = _MonteCarlo(first, blocks[1:], 1, 0.0)(None)[0]
                 return mean.numpy().astype(np.float64), np.zeros(m)
-            # Dropping units by zeroing them and folding the 1/(1-p) rescaling into the
-            # next layer's weights is inverted dropout without a dense mask multiply.
-            scaled = [weight * (1.0 / (1.0 - p)) for weight in weights[1:]]
             generator = torch.Generator().manual_seed(self._predict_seed)
             outputs = torch.empty(self.mc_samples, m, dtype=_DTYPE)
-            chunk = max(1, _CHUNK_ELEMENTS // (m * max(self.hidden)))
+            chunk = min(self.mc_samples, max(1, _CHUNK_ELEMENTS // (m * max(self.hidden))))
+            passes = _MonteCarlo(first, blocks[1:], chunk, p)
             for start in range(0, self.mc_samples, chunk):
-                passes = min(chunk, self.mc_samples - start)
-                h = first.expand(passes, m, -1).clone()  # (passes, m, width): masks differ per pass
-                outputs[start : start + passes] = _remaining_layers(
-                    h, scaled, biases[1:], p, generator
-                ).squeeze(2)
+                if self.mc_samples - start < chunk:  # the last, shorter block
+                    passes = _MonteCarlo(first, blocks[1:], self.mc_samples - start, p)
+                outputs[start : start + passes.passes] = passes(generator)
         samples = outputs.numpy().astype(np.float64)
         return samples.mean(axis=0), samples.var(axis=0)

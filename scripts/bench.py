@@ -11,7 +11,9 @@ Rows (each: reference time, ours, and the ratio reference / ours):
 - ``bnn``: one step of the paper's schedule at 220 samples (10,000 Adam iterations and
   1,000 MC-dropout passes on the grid): an eager torch loop as the paper's code runs it
   (``nn.Sequential`` with ``nn.Dropout``, autograd, ``torch.optim.Adam``) against the
-  default model, same architecture, iterations and data, 3 seeds, with the grid RMS.
+  default model, same architecture, iterations and data, 10 seeds, with the grid RMS of
+  both and whether a two-sample test can tell them apart (``quality_ok``); a second row
+  times a lone step on two threads (2 seeds).
 - ``physics``: simulated seconds (the reference is real time) per wall second of the
   default rover on the parabola, without and with rendering at the default frame rate.
 - ``campaign``: the paper's grid-mode campaign (180 trials, full BNN schedule) on 2
@@ -20,7 +22,7 @@ Rows (each: reference time, ours, and the ratio reference / ours):
   fresh process; a run of a few samples, since memory does not grow with the sample count
   beyond the logs), against the 2 GiB target.
 
-    python scripts/bench.py                  # the full table (about 3 minutes on 2 cores)
+    python scripts/bench.py                  # the full table (about 7 minutes on 2 cores)
     python scripts/bench.py --smoke          # a few seconds of each, for CI
     python scripts/bench.py --json bench.json
 """
@@ -148,7 +150,10 @@ def reference_bnn_step(
     return outputs.mean(0).double().numpy(), outputs.var(0, unbiased=False).double().numpy()
 
 
-def bench_bnn(seeds: int, iterations: int, passes: int, threads: int = 1) -> dict[str, Any]:
+def bench_bnn(
+    seeds: int, iterations: int, passes: int, threads: int = 1, judge: bool = True
+) -> dict[str, Any]:
+    """One BNN step, reference against ours; with `judge`, also whether their RMS differ."""
     import torch
 
     from models.bnn import BNNModel
@@ -173,12 +178,20 @@ def bench_bnn(seeds: int, iterations: int, passes: int, threads: int = 1) -> dic
     torch.set_num_threads(before)
     row = _row(f"bnn, parabola, one step: {iterations} iterations + {passes} MC passes, 220 samples, "
                f"{threads} thread{'s' if threads > 1 else ''}", reference_s, ours_s)  # fmt: skip
-    spread = math.sqrt((np.var(rms["reference"]) + np.var(rms["ours"])) / 2) if seeds > 1 else math.nan
+    if not judge:
+        return row
+    reference_rms, ours_rms = np.asarray(rms["reference"]), np.asarray(rms["ours"])
+    # Indistinguishable: the means differ by less than two standard errors of their
+    # difference (a two-sample test at about the 5 % level; sample variances, ddof 1).
+    if seeds > 1:
+        error = math.sqrt((reference_rms.var(ddof=1) + ours_rms.var(ddof=1)) / seeds)
+        quality_ok = bool(abs(reference_rms.mean() - ours_rms.mean()) < 2 * error)
+    else:
+        error, quality_ok = math.nan, False
     row.update(
-        reference_rms=float(np.mean(rms["reference"])), ours_rms=float(np.mean(rms["ours"])),
-        rms_sd=spread,
-        # Indistinguishable: the means differ by less than two pooled standard deviations.
-        quality_ok=bool(seeds > 1 and abs(np.mean(rms["reference"]) - np.mean(rms["ours"])) < 2 * spread),
+        seeds=seeds, reference_rms=float(reference_rms.mean()), ours_rms=float(ours_rms.mean()),
+        rms_sd=float(math.sqrt((reference_rms.var(ddof=1) + ours_rms.var(ddof=1)) / 2)) if seeds > 1 else math.nan,
+        rms_difference_se=error, quality_ok=quality_ok,
     )  # fmt: skip
     return row
 
@@ -321,8 +334,12 @@ def main(argv: list[str] | None = None) -> int:
 
     for surface in ("parabola", "townsend"):
         show(bench_gp(surface, seeds=1 if smoke else 3, steps=2 if smoke else 10))
-    show(bench_bnn(seeds=2 if smoke else 3, iterations=iterations, passes=passes))
-    show(bench_bnn(seeds=2, iterations=iterations, passes=passes, threads=2))  # a lone run on both cores
+    # Ten seeds: the RMS of one step varies by about 12 % from seed to seed, and a step can
+    # sit on the sigmoid's early plateau for some initial weights and dropout draws with
+    # either loop, so three seeds tell little apart.
+    show(bench_bnn(seeds=2 if smoke else 10, iterations=iterations, passes=passes))
+    # A lone step on both cores: timing only (two seeds cannot judge the RMS).
+    show(bench_bnn(seeds=2, iterations=iterations, passes=passes, threads=2, judge=False))
     for row in bench_physics(legs=3 if smoke else 40):
         show(row)
     overhead = step_overhead()

@@ -412,16 +412,18 @@ def test_bnn_predict_is_repeatable() -> None:
 
 def test_bnn_warm_start_continues_and_cold_start_does_not() -> None:
     X, y = parabola_data(20)
-    warm, cold, once = make("bnn"), make("bnn", warm_start=False), make("bnn", warm_start=False)
+    cold, once = make("bnn", warm_start=False), make("bnn", warm_start=False)
+    # Without dropout the loss at the last step is not noisy, so "further down" is sharp.
+    warm, warm_once = make("bnn", dropout=0.0), make("bnn", dropout=0.0)
     for model in (warm, cold):
         model.fit(X, y)
     first_warm_loss = warm.last_loss
-    for model in (warm, cold, once):
+    for model in (warm, cold, once, warm_once):
         model.fit(X, y)
-    # Cold starts forget history: two fits equal one.
+    # Cold starts forget history (dropout stream included): two fits equal one.
     np.testing.assert_array_equal(cold.predict(FAR)[0], once.predict(FAR)[0])
     # Warm starts keep training: different from one fit, and further down the loss.
-    assert not np.array_equal(warm.predict(FAR)[0], once.predict(FAR)[0])
+    assert not np.array_equal(warm.predict(FAR)[0], warm_once.predict(FAR)[0])
     assert warm.last_loss < first_warm_loss
 
 
@@ -456,22 +458,21 @@ def test_bnn_drop_positions_are_a_bernoulli_process() -> None:
 
 
 def test_bnn_hand_written_gradient_matches_autograd() -> None:
-    from models.bnn import _MaskStream, _objective_gradient
+    from models.bnn import _Backprop, _DropStream
 
     model = make("bnn", iterations=50)
     X, y = parabola_data(30)
     model.fit(X, y)  # move away from the initial weights
     layout, params = model._layout, model._params.clone()
     x = torch.from_numpy(X).float()
-    target = torch.from_numpy(y).float().unsqueeze(1)
-    masks = _MaskStream(30, model.hidden, 0.2, torch.Generator().manual_seed(1)).next()
-    l2 = 1e-3  # large enough that a mistake in the L2 term would show
+    target = torch.from_numpy(y).float()
+    p, l2 = 0.2, 1e-3  # large enough that a mistake in the dropout or L2 terms would show
+    drops = _DropStream(30, model.hidden, p, torch.Generator().manual_seed(1)).next()
+    assert all(len(d) > 0 for d in drops)
 
     grad = torch.zeros_like(params)
-    grad_w, grad_b = layout.split(grad)
-    weights, biases = layout.split(params)
-    _objective_gradient(weights, biases, x, target, masks, grad_w, grad_b)
-    grad[: layout.n_weights] += 2 * l2 * params[: layout.n_weights]
+    residual = _Backprop(layout, params, grad, x, target, p)(drops)
+    grad += 2 * l2 * params * layout.weight_indicator()
 
     reference = params.clone().requires_grad_()
     ref_w, ref_b = layout.split(reference)
@@ -479,9 +480,12 @@ def test_bnn_hand_written_gradient_matches_autograd() -> None:
     for layer in range(len(ref_w)):
         h = torch.nn.functional.linear(h, ref_w[layer], ref_b[layer])
         if layer < len(ref_w) - 1:
-            h = torch.sigmoid(h) * masks[layer]
-    objective = torch.mean((h - target) ** 2) + l2 * sum((w**2).sum() for w in ref_w)
+            keep = torch.ones(model.hidden[layer] * 30)
+            keep[drops[layer]] = 0.0
+            h = torch.sigmoid(h) * keep.view(-1, 30).t() / (1 - p)  # drops are unit-major
+    objective = torch.mean((h.squeeze(1) - target) ** 2) + l2 * sum((w**2).sum() for w in ref_w)
     objective.backward()
+    torch.testing.assert_close(residual.squeeze(0), (h.squeeze(1) - target).detach(), rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(grad, reference.grad, rtol=1e-4, atol=1e-7)
 
 
@@ -503,19 +507,25 @@ def test_bnn_adam_matches_torch_adam(fused: bool) -> None:
     torch.testing.assert_close(ours, theirs.detach(), rtol=1e-5, atol=1e-7)
 
 
-def test_bnn_training_masks_are_dropout_masks_with_rate_p_across_blocks() -> None:
-    from models.bnn import _MaskStream
+def test_bnn_training_drops_are_a_dropout_process_with_rate_p_across_blocks() -> None:
+    from models.bnn import _DropStream
 
-    stream = _MaskStream(40, (50, 30), 0.1, torch.Generator().manual_seed(2))
+    n, widths, p = 40, (50, 30), 0.1
+    stream = _DropStream(n, widths, p, torch.Generator().manual_seed(2))
     steps = [stream.next() for _ in range(3 * stream.block + 5)]  # crosses block refills
-    assert all(m[0].shape == (40, 50) and m[1].shape == (40, 30) for m in steps)
-    values = torch.cat([torch.cat([m[0].reshape(-1), m[1].reshape(-1)]) for m in steps])
-    distinct = values.unique().tolist()
-    assert len(distinct) == 2 and distinct[0] == 0.0 and distinct[1] == pytest.approx(1 / 0.9)
-    dropped = int((values == 0).sum())
-    count = values.numel()
-    assert abs(dropped - 0.1 * count) < 5 * math.sqrt(count * 0.1 * 0.9)
-    assert not torch.equal(steps[0][0], steps[1][0]), "each step needs fresh masks"
+    dropped = 0
+    for step in steps:
+        assert len(step) == 2
+        for drops, width in zip(step, widths, strict=True):
+            assert drops.dtype == torch.int64
+            if len(drops):
+                assert drops[0] >= 0 and drops[-1] < width * n and torch.all(drops[1:] > drops[:-1])
+            dropped += len(drops)
+    count = len(steps) * n * sum(widths)
+    assert abs(dropped - p * count) < 5 * math.sqrt(count * p * (1 - p))
+    assert not torch.equal(steps[0][0], steps[1][0]), "each step needs fresh drops"
+    # Both layers of a step are drawn: neither is systematically empty.
+    assert all(sum(len(step[layer]) for step in steps) > 0 for layer in range(2))
 
 
 def test_bnn_mc_moments_match_a_dense_mask_reference() -> None:
