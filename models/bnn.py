@@ -232,7 +232,9 @@ class _Backprop:
             _with_bias_row(torch.empty(width, n, dtype=_DTYPE), 1.0 / scale) for width in layout.sizes[1:-1]
         ]
         self.inputs = [_with_bias_row(x.t(), 1.0), *hidden]  # each layer's stored input, (in + 1, n)
-        self.inputs_t = [stored.t() for stored in self.inputs]
+        # Transposed views for the weight gradients; the network's input never changes, so
+        # its transpose is made contiguous once (a plain product is faster than a transposed one).
+        self.inputs_t = [self.inputs[0].t().contiguous(), *(stored.t() for stored in hidden)]
         self.units = [stored[:-1] for stored in hidden]  # the g rows each hidden layer writes
         self.flat_units = [units.view(-1) for units in self.units]  # contiguous: first rows
         self.alphas = [1.0] + [scale] * len(hidden)  # true input = alpha * stored input
