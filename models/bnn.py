@@ -156,13 +156,16 @@ class _DropStream:
     holds flat indices into that layer's (width, n) unit-major activations, ascending.
     """
 
-    #: About this many units per block (the index arrays hold about p times as many).
+    #: About this many units per block (the index arrays hold about p times as many), and
+    #: at most this many steps (each step's pieces are views made at the refill, so a tiny
+    #: network must not make millions of them at once).
     BLOCK_ELEMENTS = 1 << 21
+    BLOCK_STEPS = 256
 
     def __init__(self, n: int, widths: tuple[int, ...], p: float, generator: torch.Generator) -> None:
         self.n, self.widths, self.p, self.generator = n, widths, p, generator
         self.per_step = n * sum(widths)
-        self.block = max(1, self.BLOCK_ELEMENTS // self.per_step)
+        self.block = max(1, min(self.BLOCK_ELEMENTS // self.per_step, self.BLOCK_STEPS))
         # Where each (step, layer) segment of the block's units starts, in order.
         within = torch.tensor(np.cumsum([0, *(n * w for w in widths[:-1])]), dtype=torch.int64)
         steps = torch.arange(self.block, dtype=torch.int64) * self.per_step

@@ -526,6 +526,9 @@ def test_bnn_training_drops_are_a_dropout_process_with_rate_p_across_blocks() ->
     assert not torch.equal(steps[0][0], steps[1][0]), "each step needs fresh drops"
     # Both layers of a step are drawn: neither is systematically empty.
     assert all(sum(len(step[layer]) for step in steps) > 0 for layer in range(2))
+    # A tiny network draws a bounded block of steps at a time, not millions of views.
+    tiny = _DropStream(1, (1,), p, torch.Generator().manual_seed(3))
+    assert tiny.block == _DropStream.BLOCK_STEPS and len(tiny.next()) == 1
 
 
 def test_bnn_mc_moments_match_a_dense_mask_reference() -> None:
