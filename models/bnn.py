@@ -192,10 +192,15 @@ class _DropStream:
         return step
 
 
-def _with_bias_row(units: torch.Tensor, value: float) -> torch.Tensor:
-    """(width, k) activations with one more constant row `value` below: (width + 1, k)."""
-    stored = torch.empty(units.shape[0] + 1, units.shape[1], dtype=_DTYPE)
-    stored[:-1] = units
+def _with_bias_row(width: int, columns: int, value: float, units: torch.Tensor | None = None) -> torch.Tensor:
+    """A (width + 1, columns) layer input whose last row is the constant `value`.
+
+    The first `width` rows hold a copy of `units` (width, columns) if given; otherwise
+    they are left for the caller to write.
+    """
+    stored = torch.empty(width + 1, columns, dtype=_DTYPE)
+    if units is not None:
+        stored[:-1] = units
     stored[-1] = value
     return stored
 
@@ -231,10 +236,8 @@ class _Backprop:
         self.blocks, self.grad_blocks = layout.blocks(params), layout.blocks(grad)
         # The transposed weights W^T (in, out) of every layer after the first, as views.
         self.weights_t = [block[:, :-1].t() for block in self.blocks[1:]]
-        hidden = [
-            _with_bias_row(torch.empty(width, n, dtype=_DTYPE), 1.0 / scale) for width in layout.sizes[1:-1]
-        ]
-        self.inputs = [_with_bias_row(x.t(), 1.0), *hidden]  # each layer's stored input, (in + 1, n)
+        hidden = [_with_bias_row(width, n, 1.0 / scale) for width in layout.sizes[1:-1]]
+        self.inputs = [_with_bias_row(d, n, 1.0, x.t()), *hidden]  # each layer's stored input, (in + 1, n)
         # Transposed views for the weight gradients; the network's input never changes, so
         # its transpose is made contiguous once (a plain product is faster than a transposed one).
         self.inputs_t = [self.inputs[0].t().contiguous(), *(stored.t() for stored in hidden)]
@@ -292,9 +295,7 @@ class _MonteCarlo:
         self.scale = 1.0 / (1.0 - p)
         columns = passes * first.shape[1]
         widths = [first.shape[0]] + [block.shape[0] for block in blocks[:-1]]
-        self.stored = [torch.empty(width + 1, columns, dtype=_DTYPE) for width in widths]
-        for stored in self.stored:
-            stored[-1] = 1.0 / self.scale
+        self.stored = [_with_bias_row(width, columns, 1.0 / self.scale) for width in widths]
         # The first rows of a row-major buffer are contiguous: flat views for the drops.
         self.units = [stored[:-1] for stored in self.stored]
 
@@ -476,7 +477,7 @@ class BNNModel(Model):
         if m == 0:
             return np.zeros(0), np.zeros(0)
         blocks = self._layout.blocks(self._params)
-        inputs = _with_bias_row(torch.from_numpy(X).to(_DTYPE).t(), 1.0)
+        inputs = _with_bias_row(X.shape[1], m, 1.0, torch.from_numpy(X).to(_DTYPE).t())
         p = self.dropout
         with torch.no_grad():
             # The first layer sees the same inputs in every pass: compute it once.
