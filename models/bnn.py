@@ -163,7 +163,7 @@ class _DropStream:
     BLOCK_STEPS = 256
 
     def __init__(self, n: int, widths: tuple[int, ...], p: float, generator: torch.Generator) -> None:
-        self.n, self.widths, self.p, self.generator = n, widths, p, generator
+        self.widths, self.p, self.generator = widths, p, generator
         self.per_step = n * sum(widths)
         self.block = max(1, min(self.BLOCK_ELEMENTS // self.per_step, self.BLOCK_STEPS))
         # Where each (step, layer) segment of the block's units starts, in order.
@@ -284,8 +284,8 @@ class _MonteCarlo:
     """Dropout forward passes through the layers after the first, `passes` at a time.
 
     The passes sit side by side as columns, unit-major as in training: one
-    (out, in + 1) x (in + 1, passes * m) product per layer, in buffers allocated once and
-    small enough to stay in cache. Each hidden layer's units are zeroed independently
+    (out, in + 1) x (in + 1, passes * m) product per layer, in buffers allocated once per
+    block size and reused for every block. Each hidden layer's units are zeroed independently
     with probability p; the 1/(1-p) scale goes into the next product's alpha, with a
     bias row of (1 - p) so that the bias is not scaled.
     """
@@ -296,7 +296,8 @@ class _MonteCarlo:
         columns = passes * first.shape[1]
         widths = [first.shape[0]] + [block.shape[0] for block in blocks[:-1]]
         self.stored = [_with_bias_row(width, columns, 1.0 / self.scale) for width in widths]
-        # The first rows of a row-major buffer are contiguous: flat views for the drops.
+        # The unit rows above each bias row: contiguous (the first rows of a row-major
+        # buffer), so each can be flattened for the drops.
         self.units = [stored[:-1] for stored in self.stored]
 
     def __call__(self, generator: torch.Generator | None) -> torch.Tensor:
@@ -436,7 +437,7 @@ class BNNModel(Model):
         layout, params = self._layout, self._params
         assert layout is not None and params is not None
         x = torch.from_numpy(X).to(_DTYPE)
-        target = torch.from_numpy(y).to(_DTYPE).unsqueeze(1)
+        target = torch.from_numpy(y).to(_DTYPE)
         n = x.shape[0]
 
         grad = torch.zeros_like(params)

@@ -184,14 +184,14 @@ def bench_bnn(
     # Indistinguishable: the means differ by less than two standard errors of their
     # difference (a two-sample test at about the 5 % level; sample variances, ddof 1).
     if seeds > 1:
-        error = math.sqrt((reference_rms.var(ddof=1) + ours_rms.var(ddof=1)) / seeds)
+        variances = reference_rms.var(ddof=1) + ours_rms.var(ddof=1)
+        spread, error = math.sqrt(variances / 2), math.sqrt(variances / seeds)
         quality_ok = bool(abs(reference_rms.mean() - ours_rms.mean()) < 2 * error)
     else:
-        error, quality_ok = math.nan, False
+        spread, error, quality_ok = math.nan, math.nan, False
     row.update(
         seeds=seeds, reference_rms=float(reference_rms.mean()), ours_rms=float(ours_rms.mean()),
-        rms_sd=float(math.sqrt((reference_rms.var(ddof=1) + ours_rms.var(ddof=1)) / 2)) if seeds > 1 else math.nan,
-        rms_difference_se=error, quality_ok=quality_ok,
+        rms_sd=float(spread), rms_difference_se=error, quality_ok=quality_ok,
     )  # fmt: skip
     return row
 
