@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Hashable, Sequence
 
 import numpy as np
 
@@ -41,6 +42,33 @@ class Model(ABC):
     def options(self) -> dict[str, object]:
         """The options that define this model, for run records."""
         return {}
+
+    # -- fitting several models at once (campaigns' lockstep trials) -----------------------
+
+    def batch_key(self, X: np.ndarray) -> Hashable | None:
+        """Models whose fits to their own data have equal keys can be fitted in one
+        `fit_together` call; None (the default) means this model fits alone."""
+        return None
+
+    @classmethod
+    def fit_together(
+        cls, models: Sequence[Model], Xs: Sequence[np.ndarray], ys: Sequence[np.ndarray]
+    ) -> list[Exception | None]:
+        """Fit ``models[i]`` to ``(Xs[i], ys[i])`` for every i, each ending as its own `fit`
+        would leave it; returns, per model, None or the exception its fit raised.
+
+        The default calls each `fit` in turn; a model class that overrides this does the
+        work of all of them at once (and gives its fits a `batch_key`).
+        """
+        errors: list[Exception | None] = []
+        for model, X, y in zip(models, Xs, ys, strict=True):
+            try:
+                model.fit(X, y)
+            except Exception as error:  # noqa: BLE001 - handed back to that model's caller
+                errors.append(error)
+            else:
+                errors.append(None)
+        return errors
 
 
 # -- validation shared by the models ----------------------------------------------------

@@ -106,9 +106,13 @@ class _Layout:
 
     def blocks(self, flat: torch.Tensor) -> list[torch.Tensor]:
         """Views of `flat` (size,) as each layer's (out, in + 1) block [W | b]."""
+        return [block[0] for block in self.batched_blocks(flat.view(1, self.size))]
+
+    def batched_blocks(self, stacked: torch.Tensor) -> list[torch.Tensor]:
+        """Views of `stacked` (S, size), S networks' flat vectors, as (S, out, in + 1) blocks."""
         views, offset = [], 0
         for rows, columns in self.block_shapes:
-            views.append(flat[offset : offset + rows * columns].view(rows, columns))
+            views.append(stacked[:, offset : offset + rows * columns].view(-1, rows, columns))
             offset += rows * columns
         return views
 
@@ -147,13 +151,18 @@ def _drop_positions(count: int, p: float, generator: torch.Generator) -> torch.T
 
 
 class _DropStream:
-    """Which hidden units each training step drops: per step, one index tensor per layer.
+    """Which hidden units each training step drops, for S networks trained side by side.
 
-    The drops are drawn for a block of steps at once, as one long Bernoulli(p) process
-    over all the block's units (exact, by `_drop_positions`), and cut into per-step,
-    per-layer pieces with a few whole-block operations, so that a step costs a tuple
-    lookup instead of a dozen small random-number kernels. Step s's piece for layer l
-    holds flat indices into that layer's (width, n) unit-major activations, ascending.
+    Per step, one index tensor per hidden layer, holding flat indices into that layer's
+    stored (S, width + 1, n) input buffer (`_Backprop`): network s's unit u of sample i is
+    at s * (width + 1) * n + u * n + i. With S = 1 these are plain indices into the
+    layer's (width, n) unit-major activations.
+
+    Each network draws from its own generator, exactly as it would alone: one long
+    Bernoulli(p) process over a block of steps' units at a time (`_drop_positions`), cut
+    into per-step, per-layer pieces with a few whole-block operations, so that a step
+    costs a tuple lookup instead of a dozen small random-number kernels. The networks'
+    pieces of each (step, layer) are then joined, so a step zeroes each layer in one call.
     """
 
     #: About this many units per block (the index arrays hold about p times as many), and
@@ -162,8 +171,15 @@ class _DropStream:
     BLOCK_ELEMENTS = 1 << 21
     BLOCK_STEPS = 256
 
-    def __init__(self, n: int, widths: tuple[int, ...], p: float, generator: torch.Generator) -> None:
-        self.widths, self.p, self.generator = widths, p, generator
+    def __init__(
+        self,
+        n: int,
+        widths: tuple[int, ...],
+        p: float,
+        generators: torch.Generator | Sequence[torch.Generator],
+    ) -> None:
+        self.widths, self.p = widths, p
+        self.generators = [generators] if isinstance(generators, torch.Generator) else list(generators)
         self.per_step = n * sum(widths)
         self.block = max(1, min(self.BLOCK_ELEMENTS // self.per_step, self.BLOCK_STEPS))
         # Where each (step, layer) segment of the block's units starts, in order.
@@ -171,15 +187,28 @@ class _DropStream:
         steps = torch.arange(self.block, dtype=torch.int64) * self.per_step
         self._starts = (steps[:, None] + within[None, :]).reshape(-1)
         self._bounds = torch.cat([self._starts, torch.tensor([self.block * self.per_step])])
+        # Where network s's part of each segment's layer buffer starts.
+        strides = torch.tensor([(w + 1) * n for w in widths], dtype=torch.int64).repeat(self.block)
+        self._network_offsets = [strides * s for s in range(len(self.generators))]
         self._steps: list[tuple[torch.Tensor, ...]] = []
         self._used = 0
 
     def _refill(self) -> None:
-        positions = _drop_positions(self.block * self.per_step, self.p, self.generator)
-        counts = torch.searchsorted(positions, self._bounds).diff()
-        segment = torch.repeat_interleave(torch.arange(len(counts)), counts)
-        local = positions - self._starts[segment]
-        pieces = torch.split(local, counts.tolist())
+        segments, indices, counts = [], [], None
+        for generator, offsets in zip(self.generators, self._network_offsets, strict=True):
+            positions = _drop_positions(self.block * self.per_step, self.p, generator)
+            network_counts = torch.searchsorted(positions, self._bounds).diff()
+            segment = torch.repeat_interleave(torch.arange(len(network_counts)), network_counts)
+            indices.append(positions - self._starts[segment] + offsets[segment])
+            segments.append(segment)
+            counts = network_counts if counts is None else counts + network_counts
+        assert counts is not None
+        if len(indices) == 1:
+            joined = indices[0]
+        else:  # group by segment; within one, the order does not matter to index_fill_
+            order = torch.argsort(torch.cat(segments), stable=True)
+            joined = torch.cat(indices)[order]
+        pieces = torch.split(joined, counts.tolist())
         layers = len(self.widths)
         self._steps = [tuple(pieces[s * layers : (s + 1) * layers]) for s in range(self.block)]
         self._used = 0
@@ -206,12 +235,19 @@ def _with_bias_row(width: int, columns: int, value: float, units: torch.Tensor |
 
 
 class _Backprop:
-    """The objective's gradient for one full batch, by hand, in preallocated buffers.
+    """The objective's gradient for one full batch, by hand, in preallocated buffers, for
+    S networks of one layout trained side by side (S >= 1) on S data sets of one size n.
 
-    Activations are unit-major, (units, n): a layer is then one (out, in + 1) x (in + 1, n)
-    product, which is faster than the (n, in) x (in, out) one at these sizes. Each layer's
-    input carries one extra constant row that multiplies the bias column of its block, so a
-    single product also gives the weight and bias gradients together.
+    Activations are unit-major, (S, units, n): a layer is then one batch of
+    (out, in + 1) x (in + 1, n) products, which is faster than (n, in) x (in, out) at these
+    sizes. Each layer's input carries one extra constant row that multiplies the bias
+    column of its block, so a single product also gives the weight and bias gradients.
+
+    Side by side, each network's numbers are those it gets alone: every product is one
+    matrix per network, and every elementwise kernel walks each network's slab as a row of
+    its own (the slabs are not contiguous with each other, or are separate tensors), so
+    no network's values pass through another's vector-loop tail. With one torch thread
+    this makes a network's training bitwise independent of its companions (tested).
 
     Dropout. A hidden layer stores g = keep * sigmoid(z) with a 0/1 keep mask, made by
     zeroing the step's dropped units in place; the inverted dropout scale c = 1/(1-p) is
@@ -230,41 +266,49 @@ class _Backprop:
         target: torch.Tensor,
         p: float,
     ) -> None:
-        n, d = x.shape
+        """`params` and `grad` are (S, size) (or (size,) for S = 1), `x` is (S, n, d) (or
+        (n, d)) and `target` (S, n) (or (n,))."""
+        x = x.unsqueeze(0) if x.dim() == 2 else x
+        count, n, d = x.shape
         self.n = n
         scale = 1.0 / (1.0 - p)
-        self.blocks, self.grad_blocks = layout.blocks(params), layout.blocks(grad)
+        self.blocks = layout.batched_blocks(params.view(count, layout.size))
+        self.grad_blocks = layout.batched_blocks(grad.view(count, layout.size))
         # The transposed weights W^T (in, out) of every layer after the first, as views.
-        self.weights_t = [block[:, :-1].t() for block in self.blocks[1:]]
-        hidden = [_with_bias_row(width, n, 1.0 / scale) for width in layout.sizes[1:-1]]
-        self.inputs = [_with_bias_row(d, n, 1.0, x.t()), *hidden]  # each layer's stored input, (in + 1, n)
+        self.weights_t = [block[:, :, :-1].transpose(1, 2) for block in self.blocks[1:]]
+        stored = [torch.empty(count, width + 1, n, dtype=_DTYPE) for width in layout.sizes[:-1]]
+        stored[0][:, :-1] = x.transpose(1, 2)
+        stored[0][:, -1] = 1.0
+        for hidden in stored[1:]:
+            hidden[:, -1] = 1.0 / scale
+        self.inputs = stored  # each layer's stored input, (S, in + 1, n)
         # Transposed views for the weight gradients; the network's input never changes, so
         # its transpose is made contiguous once (a plain product is faster than a transposed one).
-        self.inputs_t = [self.inputs[0].t().contiguous(), *(stored.t() for stored in hidden)]
-        self.units = [stored[:-1] for stored in hidden]  # the g rows each hidden layer writes
-        self.flat_units = [units.view(-1) for units in self.units]  # contiguous: first rows
-        self.alphas = [1.0] + [scale] * len(hidden)  # true input = alpha * stored input
-        self.target = target.reshape(1, n)
-        self.residual = torch.empty(1, n, dtype=_DTYPE)
+        self.inputs_t = [stored[0].transpose(1, 2).contiguous(), *(h.transpose(1, 2) for h in stored[1:])]
+        self.units = [hidden[:, :-1] for hidden in stored[1:]]  # the g rows each hidden layer writes
+        self.flat_inputs = [hidden.view(-1) for hidden in stored[1:]]  # what the drops index
+        self.alphas = [1.0] + [scale] * (len(stored) - 1)  # true input = alpha * stored input
+        self.target = target.reshape(count, 1, n)
+        self.residual = torch.empty(count, 1, n, dtype=_DTYPE)
 
     def __call__(self, drops: Sequence[torch.Tensor] | None) -> torch.Tensor:
-        """Write the MSE term's gradient into `grad`; returns the (1, n) residuals y_hat - y.
+        """Write the MSE term's gradient into `grad`; returns the (S, 1, n) residuals y_hat - y.
 
-        `drops` holds each hidden layer's dropped units (flat indices into its (width, n)
-        activations, as from `_DropStream`), or is None for no dropout.
+        `drops` holds each hidden layer's dropped units (flat indices into its stored
+        input, as from `_DropStream`), or is None for no dropout.
         """
         blocks, inputs, alphas = self.blocks, self.inputs, self.alphas
         for layer, units in enumerate(self.units):
-            torch.addmm(units, blocks[layer], inputs[layer], beta=0.0, alpha=alphas[layer], out=units)
+            torch.baddbmm(units, blocks[layer], inputs[layer], beta=0.0, alpha=alphas[layer], out=units)
             units.sigmoid_()
             if drops is not None:
-                self.flat_units[layer].index_fill_(0, drops[layer], 0.0)
+                self.flat_inputs[layer].index_fill_(0, drops[layer], 0.0)
         # residual = y_hat - y in one product: beta = -1 on the target.
-        torch.addmm(self.target, blocks[-1], inputs[-1], beta=-1.0, alpha=alphas[-1], out=self.residual)
+        torch.baddbmm(self.target, blocks[-1], inputs[-1], beta=-1.0, alpha=alphas[-1], out=self.residual)
         delta, factor = self.residual, 2.0 / self.n  # true delta = factor * delta
         for layer in range(len(blocks) - 1, -1, -1):
             grad_block = self.grad_blocks[layer]
-            torch.addmm(
+            torch.baddbmm(
                 grad_block,
                 delta,
                 self.inputs_t[layer],
@@ -274,7 +318,7 @@ class _Backprop:
             )
             if layer == 0:
                 break
-            back = torch.mm(self.weights_t[layer - 1], delta)
+            back = torch.bmm(self.weights_t[layer - 1], delta)
             delta = torch.ops.aten.sigmoid_backward(back, self.units[layer - 1])
             factor *= alphas[layer]
         return self.residual
@@ -323,7 +367,13 @@ _FUSED_ADAM = getattr(torch, "_fused_adam_", None)
 
 
 class _Adam:
-    """Adam on one flat parameter vector, the same update as `torch.optim.Adam`."""
+    """Adam on flat parameter vectors, the same update as `torch.optim.Adam`.
+
+    `params` is one network's (size,) vector or S networks' (S, size) rows; the fused
+    kernel takes the rows as separate tensors, so each is updated exactly as it would be
+    alone. (The unfused fallback, for torch builds without that kernel, updates the rows
+    as one array.)
+    """
 
     def __init__(self, params: torch.Tensor, learning_rate: float, *, fused: bool = True) -> None:
         self.params = params
@@ -333,13 +383,20 @@ class _Adam:
         self.steps = 0
         self.fused = fused and _FUSED_ADAM is not None
         self._step_count = torch.zeros((), dtype=torch.float32)
+        rows = params.shape[-1]
+        self._lists = [
+            list(tensor.view(-1, rows).unbind(0)) for tensor in (params, self.exp_avg, self.exp_avg_sq)
+        ]
+        self._step_counts = [self._step_count] * len(self._lists[0])  # read, not written, by the kernel
 
     def step(self, grad: torch.Tensor) -> None:
         if self.fused:
             self.steps += 1
             self._step_count.add_(1.0)
+            params, exp_avg, exp_avg_sq = self._lists
+            grads = [grad] if grad.dim() == 1 else list(grad.unbind(0))
             _FUSED_ADAM(
-                [self.params], [grad], [self.exp_avg], [self.exp_avg_sq], [], [self._step_count],
+                params, grads, exp_avg, exp_avg_sq, [], self._step_counts,
                 lr=self.learning_rate, beta1=_BETA1, beta2=_BETA2, weight_decay=0.0, eps=_EPS,
                 amsgrad=False, maximize=False,
             )  # fmt: skip
@@ -423,8 +480,9 @@ class BNNModel(Model):
         for weight in weights:  # (out, in): fan_in = in, fan_out = out
             torch.nn.init.xavier_uniform_(weight, generator=self._generator)
 
-    def fit(self, X: np.ndarray, y: np.ndarray) -> None:
-        """Train ``iterations`` full-batch Adam steps on (n, d) inputs and (n,) targets, n >= 1."""
+    def _prepare(self, X: np.ndarray, y: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Check a fit's data, (re)initialise the weights as `fit` would, and return the
+        data as float32 tensors (n, d) and (n,)."""
         X, y = as_training_data(X, y)
         d = X.shape[1]
         if not self.warm_start or self._layout is None:
@@ -434,35 +492,54 @@ class BNNModel(Model):
                 f"warm-started fit got d = {d} input columns, but the network was built for "
                 f"d = {self._layout.sizes[0]}"
             )
-        layout, params = self._layout, self._params
-        assert layout is not None and params is not None
-        x = torch.from_numpy(X).to(_DTYPE)
-        target = torch.from_numpy(y).to(_DTYPE)
-        n = x.shape[0]
+        return torch.from_numpy(X).to(_DTYPE), torch.from_numpy(y).to(_DTYPE)
 
-        grad = torch.zeros_like(params)
-        weight_indicator = layout.weight_indicator()
-        l2_slopes = weight_indicator * (2.0 * self.l2)  # d/dw of l2 * sum(w^2); biases: 0
-        backprop = _Backprop(layout, params, grad, x, target, self.dropout)
-        optimizer = _Adam(params, self.learning_rate)
-        p, generator = self.dropout, self._generator
-        drop_stream = _DropStream(n, self.hidden, p, generator) if p > 0.0 else None
-        residual = torch.zeros(())
-        # Lean loop: every gradient entry is overwritten each step (no zeroing needed),
-        # and nothing leaves torch until the loop ends.
-        with torch.no_grad():
-            for _ in range(self.iterations):
-                residual = backprop(drop_stream.next() if drop_stream is not None else None)
-                grad.addcmul_(params, l2_slopes)
-                optimizer.step(grad)
-            penalty = float(params.square().mul_(weight_indicator).sum())
-            loss = float(residual.square().mean()) + self.l2 * penalty
-        if not math.isfinite(loss) or not bool(torch.isfinite(params).all()):
-            self._layout, self._params = None, None  # never predict from diverged weights
-            raise ModelError(
-                f"BNN training diverged (loss {loss}); try a learning_rate smaller than {self.learning_rate:g}"
-            )
-        self.last_loss = loss
+    def fit(self, X: np.ndarray, y: np.ndarray) -> None:
+        """Train ``iterations`` full-batch Adam steps on (n, d) inputs and (n,) targets, n >= 1."""
+        x, target = self._prepare(X, y)
+        (error,) = _train_side_by_side([self], [x], [target])
+        if error is not None:
+            raise error
+
+    def batch_key(self, X: np.ndarray) -> tuple[object, ...] | None:
+        """Networks of one layout and schedule, fitted to data of one shape, train together."""
+        shape = np.shape(X)
+        if len(shape) != 2:
+            return None  # `fit` reports the bad input
+        return ("bnn", shape, self.hidden, self.iterations, self.learning_rate, self.dropout, self.l2)
+
+    @classmethod
+    def fit_together(
+        cls, models: Sequence[Model], Xs: Sequence[np.ndarray], ys: Sequence[np.ndarray]
+    ) -> list[Exception | None]:
+        """Train several networks side by side, each on its own data, in one loop of batched
+        products; each ends exactly as `fit` alone would leave it (see `_Backprop`).
+
+        All of them must have the same `batch_key` for their data.
+        """
+        networks = [model for model in models if isinstance(model, BNNModel)]
+        if len(networks) != len(models):
+            raise TypeError("BNNModel.fit_together takes BNN models only")
+        errors: list[Exception | None] = [None] * len(networks)
+        ready, xs, targets = [], [], []
+        for index, (network, X, y) in enumerate(zip(networks, Xs, ys, strict=True)):
+            try:
+                x, target = network._prepare(X, y)
+            except ModelError as error:
+                errors[index] = error
+                continue
+            ready.append(index)
+            xs.append(x)
+            targets.append(target)
+        if ready:
+            chosen = [networks[index] for index in ready]
+            if len({network.batch_key(x) for network, x in zip(chosen, xs, strict=True)}) != 1:
+                raise ValueError(
+                    "fit_together needs networks of one layout and schedule, with data of one shape"
+                )
+            for index, error in zip(ready, _train_side_by_side(chosen, xs, targets), strict=True):
+                errors[index] = error
+        return errors
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """MC-dropout mean and variance at (m, d) inputs: two (m,) float64 arrays.
@@ -497,3 +574,50 @@ class BNNModel(Model):
                 outputs[start : start + passes.passes] = passes(generator)
         samples = outputs.numpy().astype(np.float64)
         return samples.mean(axis=0), samples.var(axis=0)
+
+
+def _train_side_by_side(
+    networks: list[BNNModel], xs: list[torch.Tensor], targets: list[torch.Tensor]
+) -> list[ModelError | None]:
+    """``iterations`` Adam steps for each network (prepared, of one layout and schedule) on
+    its data, all in one loop; per network, None or the error that its divergence raises."""
+    first = networks[0]
+    layout = first._layout
+    assert layout is not None
+    params = torch.stack([network._params for network in networks])  # (S, size)
+    grad = torch.zeros_like(params)
+    weight_indicator = layout.weight_indicator()
+    l2_slopes = weight_indicator * (2.0 * first.l2)  # d/dw of l2 * sum(w^2); biases: 0
+    p = first.dropout
+    backprop = _Backprop(layout, params, grad, torch.stack(xs), torch.stack(targets), p)
+    optimizer = _Adam(params, first.learning_rate)
+    n = xs[0].shape[0]
+    drops = _DropStream(n, first.hidden, p, [network._generator for network in networks]) if p > 0.0 else None
+    residual = torch.zeros(len(networks), 1, n)
+    # Lean loop: every gradient entry is overwritten each step (no zeroing needed), and
+    # nothing leaves torch until the loop ends. For S rows, grad += params * slopes walks
+    # each row as one inner loop, as for a lone network.
+    with torch.no_grad():
+        for _ in range(first.iterations):
+            residual = backprop(drops.next() if drops is not None else None)
+            grad.addcmul_(params, l2_slopes)
+            optimizer.step(grad)
+        penalties = params.square().mul_(weight_indicator).sum(dim=1)
+        mses = residual.square().mean(dim=(1, 2))
+    errors: list[ModelError | None] = []
+    for row, network in enumerate(networks):
+        loss = float(mses[row]) + network.l2 * float(penalties[row])
+        if not math.isfinite(loss) or not bool(torch.isfinite(params[row]).all()):
+            network._layout, network._params = None, None  # never predict from diverged weights
+            errors.append(
+                ModelError(
+                    f"BNN training diverged (loss {loss}); try a learning_rate smaller than "
+                    f"{network.learning_rate:g}"
+                )
+            )
+            continue
+        assert network._params is not None
+        network._params.copy_(params[row])
+        network.last_loss = loss
+        errors.append(None)
+    return errors

@@ -25,6 +25,12 @@ trial. Re-running the same command skips finished trials, throws away partial on
 trial killed mid-way) and runs them again. A trial that raises is recorded in
 ``OUT/trials/<id>.failed.json`` with its error, and the others go on. ``OUT/campaign.json``
 lists the trials with their environment and strategy labels, for `rover-sim report`.
+
+Lockstep. Trials whose model can fit several networks at once (the BNN) run in groups of
+up to ``lockstep`` trials per worker, as threads whose fits are batched together
+(`rover_sim.lockstep`). Each trial's numbers are exactly those it gets alone, with one
+torch thread per worker (the default); its ``fit_seconds`` are its share of each batched
+fit. Trials that render in physics mode are not grouped (one GL context per process).
 """
 
 from __future__ import annotations
@@ -40,12 +46,13 @@ import time
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from rover_sim.episode import Fitter
 from rover_sim.errors import UserError
 from rover_sim.run import MODES, RunConfig, write_json_atomic
 from terrains.atomic import atomic_path
@@ -245,7 +252,9 @@ def _preflight(trials: list[Trial], path: Path) -> None:
             raise UserError(f"{path}: trial {trial.id}: {error}") from None
 
 
-def _execute_trial(trial: Trial, folder: Path, threads: int) -> dict[str, Any] | None:
+def _execute_trial(
+    trial: Trial, folder: Path, threads: int, fitter: Fitter | None = None
+) -> dict[str, Any] | None:
     """Run one trial into ``folder``; returns None, or the failure record if it raised."""
     import torch
 
@@ -254,7 +263,7 @@ def _execute_trial(trial: Trial, folder: Path, threads: int) -> dict[str, Any] |
     torch.set_num_threads(threads)
     shutil.rmtree(folder, ignore_errors=True)
     try:
-        execute(trial.config, folder, overwrite=True)
+        execute(trial.config, folder, overwrite=True, fitter=fitter)
     except Exception as error:  # noqa: BLE001 - a failed trial is an outcome of the campaign
         shutil.rmtree(folder, ignore_errors=True)
         return {
@@ -271,11 +280,13 @@ def _record_failure(trials_dir: Path, record: dict[str, Any]) -> None:
         tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
 
 
-def _run_trial(trial: Trial, trials_dir: str, threads: int) -> tuple[str, str | None]:
-    """Local worker: run one trial into its partial folder, then rename it. Returns (id, error)."""
+def _run_trial(
+    trial: Trial, trials_dir: str, threads: int, fitter: Fitter | None = None
+) -> tuple[str, str | None]:
+    """Run one trial into its partial folder, then rename it. Returns (id, error)."""
     final = Path(trials_dir) / trial.id
     partial = final.with_name(final.name + ".partial")
-    record = _execute_trial(trial, partial, threads)
+    record = _execute_trial(trial, partial, threads, fitter)
     if record is not None:
         _record_failure(Path(trials_dir), record)
         return trial.id, record["error"]
@@ -283,16 +294,35 @@ def _run_trial(trial: Trial, trials_dir: str, threads: int) -> tuple[str, str | 
     return trial.id, None
 
 
+def _in_lockstep(trials: list[Trial], run: Callable[[Trial, Fitter | None], Any]) -> list[Any]:
+    """``run(trial, fitter)`` for every trial: alone for one, else as threads of a `Lockstep`."""
+    if len(trials) == 1:
+        return [run(trials[0], None)]
+    from rover_sim.lockstep import Lockstep
+
+    lockstep = Lockstep(on_fit=_report_fit)
+    outcomes = lockstep.run([lambda trial=trial: run(trial, lockstep.fit) for trial in trials])
+    for outcome in outcomes:
+        if isinstance(outcome, BaseException):  # not a trial's failure (those are records)
+            raise outcome
+    return outcomes
+
+
+def _run_group(trials: list[Trial], trials_dir: str, threads: int) -> list[tuple[str, str | None]]:
+    """Local worker: run a group of trials (see `_groups`); returns (id, error) for each."""
+    return _in_lockstep(trials, lambda trial, fitter: _run_trial(trial, trials_dir, threads, fitter))
+
+
 def _run_trial_detached(
-    trial: Trial, threads: int
+    trial: Trial, threads: int, fitter: Fitter | None = None
 ) -> tuple[str, dict[str, bytes] | None, dict[str, Any] | None]:
-    """Ray task: run one trial in a scratch folder on whichever node runs it and return its
-    files as bytes, so that the cluster needs no file system shared with the driver."""
+    """Run one trial in a scratch folder on whichever node runs it and return its files as
+    bytes, so that a cluster needs no file system shared with the driver."""
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="rover-sim-trial-") as scratch:
         folder = Path(scratch) / trial.id
-        record = _execute_trial(trial, folder, threads)
+        record = _execute_trial(trial, folder, threads, fitter)
         if record is not None:
             return trial.id, None, record
         files = {
@@ -301,6 +331,58 @@ def _run_trial_detached(
             if path.is_file()
         }
         return trial.id, files, None
+
+
+def _run_group_detached(
+    trials: list[Trial], threads: int
+) -> list[tuple[str, dict[str, bytes] | None, dict[str, Any] | None]]:
+    """Ray task: `_run_trial_detached` for a group of trials, in lockstep."""
+    return _in_lockstep(trials, lambda trial, fitter: _run_trial_detached(trial, threads, fitter))
+
+
+#: Where a local worker tells the campaign process of each batched fit (set by `_worker_init`).
+_fit_events: Any = None
+
+
+def _report_fit(models: int, seconds: float) -> None:
+    if _fit_events is not None:
+        with contextlib.suppress(Exception):  # progress only: never fail a trial over it
+            _fit_events.put_nowait(models)
+
+
+def _groups(trials: list[Trial], size: int) -> list[list[Trial]]:
+    """The trials cut into lockstep groups of at most ``size``, in campaign order.
+
+    Trials of one model, model options and environment (so one sample schedule) whose model
+    fits several networks at once are split into as few groups as ``size`` allows, of
+    nearly equal sizes; every other trial is a group of its own.
+    """
+    import models
+    from rover_sim.lockstep import fits_together
+    from rover_sim.registry import resolve
+
+    families: dict[str, list[Trial]] = {}
+    order: list[str] = []
+    for number, trial in enumerate(trials):
+        config = trial.config
+        key = f"alone-{number}"
+        if size > 1 and not (config.render and config.mode == "physics"):
+            with contextlib.suppress(Exception):  # an unresolvable model runs alone and fails there
+                if fits_together(resolve(config.model, models.REGISTRY, "model")):
+                    key = json.dumps(
+                        [config.model, config.model_options, trial.environment], sort_keys=True, default=str
+                    )
+        if key not in families:
+            families[key] = []
+            order.append(key)
+        families[key].append(trial)
+    groups = []
+    for key in order:
+        family = families[key]
+        count = -(-len(family) // size)  # as few groups as the size allows
+        bounds = [len(family) * i // count for i in range(count + 1)]
+        groups.extend(family[start:end] for start, end in zip(bounds[:-1], bounds[1:], strict=True))
+    return groups
 
 
 def _land_files(trials_dir: Path, trial_id: str, files: dict[str, bytes]) -> None:
@@ -330,16 +412,45 @@ def _die_with_parent() -> None:
             os._exit(1)
 
 
+def _worker_init(events: Any) -> None:
+    """Local worker initialiser: die with the campaign process, and report fits to it."""
+    global _fit_events
+    _die_with_parent()
+    _fit_events = events
+
+
+def _drain(events: Any) -> int:
+    """How many networks the workers have reported fitted since the last call."""
+    import queue
+
+    count = 0
+    with contextlib.suppress(queue.Empty, OSError, ValueError):
+        while True:
+            count += events.get_nowait()
+    return count
+
+
 def _local_results(
-    pending: list[Trial], trials_dir: Path, workers: int, threads: int
+    groups: list[list[Trial]],
+    trials_dir: Path,
+    workers: int,
+    threads: int,
+    on_fits: Callable[[int], None] | None = None,
 ) -> Iterator[tuple[str, str | None]]:
+    context = get_context("spawn")
+    events = context.Queue()
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=get_context("spawn"), initializer=_die_with_parent
+        max_workers=workers, mp_context=context, initializer=_worker_init, initargs=(events,)
     )
     try:
-        futures = [pool.submit(_run_trial, trial, str(trials_dir), threads) for trial in pending]
-        for future in as_completed(futures):
-            yield future.result()
+        running = {pool.submit(_run_group, group, str(trials_dir), threads) for group in groups}
+        while running:
+            done, running = wait(running, timeout=1.0, return_when=FIRST_COMPLETED)
+            fitted = _drain(events)
+            if fitted and on_fits is not None:
+                on_fits(fitted)
+            for future in done:
+                yield from future.result()
     except BaseException:
         # Ctrl-C, SIGTERM or an error here: stop the workers now rather than wait for their
         # trials; their partial folders are redone by the next run.
@@ -347,6 +458,9 @@ def _local_results(
             process.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
+    finally:
+        events.close()
+        events.cancel_join_thread()
     pool.shutdown(wait=True)
 
 
@@ -367,7 +481,7 @@ def _check_reachable(address: str) -> None:
 
 
 def _ray_results(
-    pending: list[Trial], trials_dir: Path, address: str | None
+    groups: list[list[Trial]], trials_dir: Path, address: str | None
 ) -> Iterator[tuple[str, str | None]]:
     try:
         import ray
@@ -385,25 +499,35 @@ def _ray_results(
             "`ray start --head` and pass its address with --ray-address"
         ) from None
     try:
-        task = ray.remote(num_cpus=1, max_retries=1)(_run_trial_detached)
-        trial_of = {task.remote(trial, 1): trial for trial in pending}
-        waiting = list(trial_of)
+        task = ray.remote(num_cpus=1, max_retries=1)(_run_group_detached)
+        group_of = {task.remote(group, 1): group for group in groups}
+        waiting = list(group_of)
         while waiting:
             done, waiting = ray.wait(waiting, num_returns=1)
             try:
-                trial_id, files, record = ray.get(done[0])
+                results = ray.get(done[0])
             except ray.exceptions.RayError as error:  # its worker or node died, retry included
-                trial = trial_of[done[0]]
-                trial_id, files = trial.id, None
-                record = {"id": trial.id, "config": dataclasses.asdict(trial.config),
-                          "error": f"the Ray task was lost: {type(error).__name__}: {error}".splitlines()[0],
-                          "traceback": str(error)}  # fmt: skip
-            if record is not None:
-                _record_failure(trials_dir, record)
-                yield trial_id, record["error"]
-            else:
-                _land_files(trials_dir, trial_id, files or {})
-                yield trial_id, None
+                lost = f"the Ray task was lost: {type(error).__name__}: {error}".splitlines()[0]
+                results = [
+                    (
+                        trial.id,
+                        None,
+                        {
+                            "id": trial.id,
+                            "config": dataclasses.asdict(trial.config),
+                            "error": lost,
+                            "traceback": str(error),
+                        },
+                    )  # fmt: skip
+                    for trial in group_of[done[0]]
+                ]
+            for trial_id, files, record in results:
+                if record is not None:
+                    _record_failure(trials_dir, record)
+                    yield trial_id, record["error"]
+                else:
+                    _land_files(trials_dir, trial_id, files or {})
+                    yield trial_id, None
     finally:
         ray.shutdown()
 
@@ -417,6 +541,7 @@ def run_campaign(
     ray_address: str | None = None,
     progress: bool = True,
     on_result: Callable[[str, str | None], None] | None = None,
+    lockstep: int = 8,
 ) -> dict[str, list[str]]:
     """Run the trials not yet finished or failed; returns ids by outcome.
 
@@ -425,13 +550,19 @@ def run_campaign(
     do not oversubscribe. ``backend="ray"``: one Ray task per trial on the cluster at
     ``ray_address`` (default ``$RAY_ADDRESS`` or the local head), one core and one torch
     thread each; the files come back to this process, which lands them as the local backend
-    does, so a re-run resumes the same way whichever backend ran before.
+    does, so a re-run resumes the same way whichever backend ran before. Either way, trials
+    that can run in lockstep do so in groups of up to ``lockstep`` (1: every trial alone;
+    see the module docstring), one group per worker or task.
     """
     if backend not in BACKENDS:
         raise UserError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise UserError(f"workers must be >= 1, got {workers}")
+    if isinstance(lockstep, bool) or not isinstance(lockstep, int) or lockstep < 1:
+        raise UserError(
+            f"lockstep must be an integer >= 1 (trials per group; 1 runs each alone), got {lockstep!r}"
+        )
     trials_dir = out / "trials"
     trials_dir.mkdir(parents=True, exist_ok=True)
     write_manifest(trials, out)
@@ -449,30 +580,42 @@ def run_campaign(
         from tqdm import tqdm
 
         bar = tqdm(total=len(pending), desc="campaign", unit="trial", file=sys.stderr, mininterval=1.0)
+    fitted = 0
+
+    def on_fits(count: int) -> None:
+        nonlocal fitted
+        fitted += count
+        if bar is not None:
+            bar.set_postfix_str(_progress_text(outcome, len(pending), fitted), refresh=True)
+
     started = time.perf_counter()
+    groups = _groups(pending, lockstep)
     if not pending:
         results: Iterator[tuple[str, str | None]] = iter(())
     elif backend == "ray":
-        results = _ray_results(pending, trials_dir, ray_address)
+        results = _ray_results(groups, trials_dir, ray_address)
     else:
-        results = _local_results(pending, trials_dir, workers, max(1, (os.cpu_count() or 1) // workers))
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        results = _local_results(groups, trials_dir, workers, threads, on_fits)
     try:
         for trial_id, error in results:
             outcome["failed" if error else "finished"].append(trial_id)
             if on_result is not None:
                 on_result(trial_id, error)
             if bar is not None:
-                bar.set_postfix_str(
-                    f"done {len(outcome['finished'])}, failed {len(outcome['failed'])}, "
-                    f"remaining {len(pending) - len(outcome['finished']) - len(outcome['failed'])}",
-                    refresh=False,
-                )
+                bar.set_postfix_str(_progress_text(outcome, len(pending), fitted), refresh=False)
                 bar.update(1)
     finally:
         if bar is not None:
             bar.close()
     outcome["wall_seconds"] = [f"{time.perf_counter() - started:.1f}"]
     return outcome
+
+
+def _progress_text(outcome: dict[str, list[str]], pending: int, fitted: int) -> str:
+    done, failed = len(outcome["finished"]), len(outcome["failed"])
+    text = f"done {done}, failed {failed}, remaining {pending - done - failed}"
+    return text + (f", model fits {fitted}" if fitted else "")
 
 
 def write_manifest(trials: list[Trial], out: Path) -> None:

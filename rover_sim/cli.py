@@ -322,6 +322,8 @@ def _campaign(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers must be >= 1, got {args.workers}")
+    if args.lockstep < 1:
+        raise UserError(f"--lockstep must be >= 1 (trials per group; 1 runs each alone), got {args.lockstep}")
     try:
         outcome = run_campaign(
             trials,
@@ -330,6 +332,7 @@ def _campaign(args: argparse.Namespace) -> int:
             backend=args.backend,
             ray_address=args.ray_address,
             progress=not args.quiet,
+            lockstep=args.lockstep,
         )
     except KeyboardInterrupt:
         print(
@@ -476,6 +479,14 @@ def _parser() -> argparse.ArgumentParser:
         action="append",
         metavar="KEY=V1,V2",
         help="run a subset: KEY is terrains, models, strategies (their labels) or seeds; repeatable",
+    )
+    campaign.add_argument(
+        "--lockstep",
+        type=int,
+        default=8,
+        metavar="N",
+        help="train up to N trials' BNNs side by side in one worker, each exactly as alone "
+        "(default 8; 1 runs every trial alone)",
     )
     campaign.add_argument("--quiet", action="store_true", help="no progress bar")
     campaign.set_defaults(handler=_campaign)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -31,6 +31,7 @@ __all__ = [
     "DEFAULT_SEED_SAMPLES",
     "EpisodeCallback",
     "EpisodeResult",
+    "Fitter",
     "GridMover",
     "Move",
     "Mover",
@@ -38,6 +39,10 @@ __all__ = [
     "grid_of",
     "run_episode",
 ]
+
+#: How a fit is done when not by ``model.fit(X, y)`` itself: called with (model, X, y), it
+#: fits the model and returns the seconds to charge to that fit (`rover_sim.lockstep`).
+Fitter = Callable[[Model, np.ndarray, np.ndarray], float]
 
 #: Samples taken before the first model fit (the paper's seeding).
 DEFAULT_SEED_SAMPLES = 10
@@ -177,6 +182,7 @@ def run_episode(
     seed_samples: int = DEFAULT_SEED_SAMPLES,
     mover: Mover | None = None,
     callbacks: Sequence[EpisodeCallback] = (),
+    fitter: Fitter | None = None,
 ) -> EpisodeResult:
     """Run one exploration episode.
 
@@ -193,6 +199,8 @@ def run_episode(
         seed_samples: samples before the first fit.
         mover: how the rover travels; default `GridMover`.
         callbacks: hooks for progress, logging and rendering.
+        fitter: does the fits instead of ``model.fit`` (see `Fitter`), and says what each
+            cost; the run's ``fit_seconds`` are then its figures.
     """
     if samples > terrain.num_cells:
         raise ValueError(f"samples={samples} exceeds the {terrain.num_cells} planning cells")
@@ -267,10 +275,14 @@ def run_episode(
             X = np.array([s.xy_m for s in records]) / terrain.metres_per_unit
             y = np.array([s.value for s in records])
             tic = time.perf_counter()
-            model.fit(X, y)
+            if fitter is None:
+                model.fit(X, y)
+                seconds = time.perf_counter() - tic
+            else:
+                seconds = fitter(model, X, y)
             toc = time.perf_counter()
             mean, variance = model.predict(model_grid)
-            fit_seconds.append(toc - tic)
+            fit_seconds.append(seconds)
             predict_seconds.append(time.perf_counter() - toc)
             error = rms_error(mean, terrain.truth)
             spread = float(np.mean(variance))

@@ -14,7 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from rover_sim.episode import DEFAULT_SEED_SAMPLES, EpisodeCallback, EpisodeResult, Sample, run_episode
+from rover_sim.episode import (
+    DEFAULT_SEED_SAMPLES,
+    EpisodeCallback,
+    EpisodeResult,
+    Fitter,
+    Sample,
+    run_episode,
+)
 from rover_sim.errors import UserError
 from rover_sim.registry import build, make_model, make_strategy, make_terrain
 from terrains.atomic import atomic_path
@@ -342,12 +349,14 @@ def execute(
     callbacks: list[EpisodeCallback] | None = None,
     terrain: Terrain | None = None,
     record: bool = True,
+    fitter: Fitter | None = None,
 ) -> dict[str, Any]:
     """Run ``config``; returns the metrics document.
 
     With ``out`` set, the run folder gets ``run.mcap`` (written while the run goes),
     ``metrics.json`` and ``prediction.npz``, and unless ``config.render`` is off, the
     figures and (physics mode) ``video.mp4``. ``record=False`` writes only the last two.
+    ``fitter`` does the model's fits instead of the model (`run_episode`).
     """
     config.validate()
     if out is not None and not overwrite:
@@ -400,6 +409,7 @@ def execute(
             seed_samples=config.seed_samples,
             mover=mover,
             callbacks=callbacks,
+            fitter=fitter,
         )
     finally:
         # The video and the log are closed whatever happened, so what was written stays readable.

@@ -426,3 +426,64 @@ def test_a_ray_task_whose_worker_dies_is_recorded_as_failed_and_the_rest_finish(
     ]
     failure = json.loads((tmp_path / "out" / "trials" / "parabola-gp-crash-seed0.failed.json").read_text())
     assert "Ray task was lost" in failure["error"]
+
+
+BNN_CAMPAIGN = """
+mode = "grid"
+samples = 13
+render = false
+terrains = ["parabola"]
+models = ["bnn"]
+seeds = [0, 1]
+
+[model_options.bnn]
+iterations = 80
+mc_samples = 10
+
+[[strategies]]
+name = "snake"
+
+[[strategies]]
+name = "active"
+horizon = "nn"
+
+[[strategies]]
+name = "{plugin}"
+label = "broken"
+"""
+
+
+def test_bnn_trials_in_lockstep_give_exactly_their_lone_results(tmp_path):
+    import numpy as np
+
+    from rover_sim.campaign import _groups
+
+    (tmp_path / "broken.py").write_text(BROKEN)
+    path = tmp_path / "bnn.toml"
+    path.write_text(BNN_CAMPAIGN.format(plugin=f"{tmp_path / 'broken.py'}:Broken"))
+    trials = load_campaign(path)
+    assert [len(group) for group in _groups(trials, 8)] == [6]
+    assert [len(group) for group in _groups(trials, 4)] == [3, 3]
+    assert [len(group) for group in _groups(trials, 1)] == [1] * 6
+    together = run_campaign(trials, tmp_path / "together", workers=1, progress=False, lockstep=6)
+    alone = run_campaign(trials, tmp_path / "alone", workers=1, progress=False, lockstep=1)
+    # The failing trials (they fail before any fit) leave the others to go on without them.
+    assert sorted(together["failed"]) == sorted(alone["failed"]) == ["parabola-bnn-broken-seed0",
+                                                                     "parabola-bnn-broken-seed1"]  # fmt: skip
+    assert sorted(together["finished"]) == sorted(alone["finished"]) and len(together["finished"]) == 4
+    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+    for name in together["finished"]:
+        joint = json.loads((tmp_path / "together" / "trials" / name / "metrics.json").read_text())
+        lone = json.loads((tmp_path / "alone" / "trials" / name / "metrics.json").read_text())
+        assert {k: v for k, v in joint.items() if k not in timing} == {
+            k: v for k, v in lone.items() if k not in timing
+        }, name
+        assert all(s is None or s > 0 for s in joint["fit_seconds"])
+        with (
+            np.load(tmp_path / "together" / "trials" / name / "prediction.npz") as a,
+            np.load(tmp_path / "alone" / "trials" / name / "prediction.npz") as b,
+        ):
+            for key in b.files:
+                np.testing.assert_array_equal(a[key], b[key])
+    with pytest.raises(UserError, match="lockstep must be an integer >= 1"):
+        run_campaign(trials, tmp_path / "bad", progress=False, lockstep=0)

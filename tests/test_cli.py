@@ -307,3 +307,11 @@ def test_compare_gives_every_strategy_the_same_start_and_noise_and_runs_a_user_p
             assert other == pytest.approx(noise[0], abs=1e-12), "every strategy sees the same noise draws"
     assert (out / "comparison.md").read_text().count("| parabola noisy |") == 3
     assert (out / "comparison.png").stat().st_size > 10_000
+
+
+def test_campaign_lockstep_below_one_is_a_user_error(tmp_path):
+    result = rover_sim(
+        "campaign", "scripts/campaigns/smoke.toml", "--out", str(tmp_path / "c"), "--lockstep", "0", "--quiet"
+    )
+    assert_user_error(result, "--lockstep must be >= 1", "got 0")
+    assert not (tmp_path / "c").exists(), "a refused campaign wrote its folder"

@@ -457,6 +457,24 @@ def test_bnn_drop_positions_are_a_bernoulli_process() -> None:
         assert len(positions) <= count and (len(positions) == 0 or positions[-1] < count)
 
 
+def _autograd_objective(layout, params, x, target, drops, hidden, p, l2):
+    """The BNN objective by autograd with dense masks: (residual, gradient) for one network.
+    `drops` are flat indices into each hidden layer's unit-major (width, n) activations."""
+    n = x.shape[0]
+    reference = params.clone().requires_grad_()
+    ref_w, ref_b = layout.split(reference)
+    h = x
+    for layer in range(len(ref_w)):
+        h = torch.nn.functional.linear(h, ref_w[layer], ref_b[layer])
+        if layer < len(ref_w) - 1:
+            keep = torch.ones(hidden[layer] * n)
+            keep[drops[layer]] = 0.0
+            h = torch.sigmoid(h) * keep.view(-1, n).t() / (1 - p)  # drops are unit-major
+    objective = torch.mean((h.squeeze(1) - target) ** 2) + l2 * sum((w**2).sum() for w in ref_w)
+    objective.backward()
+    return (h.squeeze(1) - target).detach(), reference.grad
+
+
 def test_bnn_hand_written_gradient_matches_autograd() -> None:
     from models.bnn import _Backprop, _DropStream
 
@@ -473,20 +491,91 @@ def test_bnn_hand_written_gradient_matches_autograd() -> None:
     grad = torch.zeros_like(params)
     residual = _Backprop(layout, params, grad, x, target, p)(drops)
     grad += 2 * l2 * params * layout.weight_indicator()
+    reference_residual, reference_grad = _autograd_objective(
+        layout, params, x, target, drops, model.hidden, p, l2
+    )
+    torch.testing.assert_close(residual.reshape(-1), reference_residual, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(grad, reference_grad, rtol=1e-4, atol=1e-7)
 
-    reference = params.clone().requires_grad_()
-    ref_w, ref_b = layout.split(reference)
-    h = x
-    for layer in range(len(ref_w)):
-        h = torch.nn.functional.linear(h, ref_w[layer], ref_b[layer])
-        if layer < len(ref_w) - 1:
-            keep = torch.ones(model.hidden[layer] * 30)
-            keep[drops[layer]] = 0.0
-            h = torch.sigmoid(h) * keep.view(-1, 30).t() / (1 - p)  # drops are unit-major
-    objective = torch.mean((h.squeeze(1) - target) ** 2) + l2 * sum((w**2).sum() for w in ref_w)
-    objective.backward()
-    torch.testing.assert_close(residual.squeeze(0), (h.squeeze(1) - target).detach(), rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(grad, reference.grad, rtol=1e-4, atol=1e-7)
+
+def test_bnn_side_by_side_gradients_are_each_networks_own() -> None:
+    # Three networks with their own weights, data and drop streams in one batched pass:
+    # row s of the gradient is network s's gradient on its own data with its own drops.
+    from models.bnn import _Backprop, _DropStream
+
+    hidden, n, p, l2 = (6, 5), 12, 0.3, 1e-3
+    models = [make("bnn", seed=seed, hidden=hidden, iterations=20) for seed in range(3)]
+    data = [parabola_data(n, seed=seed) for seed in range(3)]
+    for model, (X, y) in zip(models, data, strict=True):
+        model.fit(X, y)
+    layout = models[0]._layout
+    params = torch.stack([model._params for model in models])
+    xs = torch.stack([torch.from_numpy(X).float() for X, _ in data])
+    targets = torch.stack([torch.from_numpy(y).float() for _, y in data])
+    generators = [torch.Generator().manual_seed(10 + s) for s in range(3)]
+    joined = _DropStream(n, hidden, p, generators).next()
+    alone = [_DropStream(n, hidden, p, torch.Generator().manual_seed(10 + s)).next() for s in range(3)]
+
+    grad = torch.zeros_like(params)
+    residual = _Backprop(layout, params, grad, xs, targets, p)(joined)
+    grad += 2 * l2 * params * layout.weight_indicator()
+    for s in range(3):
+        # The joined drops are network s's own drops, moved into its slab of each layer.
+        for layer, width in enumerate(hidden):
+            slab = s * (width + 1) * n
+            mine = joined[layer][(joined[layer] >= slab) & (joined[layer] < slab + width * n)] - slab
+            assert torch.equal(torch.sort(mine).values, alone[s][layer])
+        want_residual, want_grad = _autograd_objective(
+            layout, params[s], xs[s], targets[s], alone[s], hidden, p, l2
+        )
+        torch.testing.assert_close(residual[s, 0], want_residual, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(grad[s], want_grad, rtol=1e-4, atol=1e-7)
+
+
+def test_bnn_networks_fitted_together_end_bitwise_as_alone() -> None:
+    # The lockstep path of campaigns: each network's weights, loss and predictions after
+    # fit_together are exactly those of its own fit, whatever its companions (one thread).
+    from models.bnn import BNNModel
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        options = dict(iterations=150, dropout=0.05, mc_samples=20)
+        data = [parabola_data(17, seed=seed) for seed in range(4)]
+        alone = [make("bnn", seed=seed, **options) for seed in range(4)]
+        together = [make("bnn", seed=seed, **options) for seed in range(4)]
+        for _ in range(2):  # the second round is warm-started
+            for model, (X, y) in zip(alone, data, strict=True):
+                model.fit(X, y)
+            errors = BNNModel.fit_together(together, [X for X, _ in data], [y for _, y in data])
+            assert errors == [None] * 4
+            for lone, joint in zip(alone, together, strict=True):
+                assert torch.equal(lone._params, joint._params)
+                assert lone.last_loss == joint.last_loss
+        points = grid(size=5)
+        for lone, joint in zip(alone, together, strict=True):
+            np.testing.assert_array_equal(lone.predict(points)[0], joint.predict(points)[0])
+        # A subset fits as it does alone too (a campaign resumed with fewer companions).
+        X, y = parabola_data(17, seed=9)
+        pair = [make("bnn", seed=5, **options), make("bnn", seed=6, **options)]
+        lone = make("bnn", seed=6, **options)
+        lone.fit(X, y)
+        assert BNNModel.fit_together(pair, [X, X], [y, y]) == [None, None]
+        assert torch.equal(pair[1]._params, lone._params)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_bnn_fit_together_reports_each_networks_own_errors() -> None:
+    from models.bnn import BNNModel
+
+    good, bad = make("bnn", iterations=5), make("bnn", iterations=5)
+    X, y = parabola_data(8)
+    errors = BNNModel.fit_together([good, bad], [X, X], [y, np.full(8, np.nan)])
+    assert errors[0] is None and isinstance(errors[1], ModelError)
+    assert np.all(np.isfinite(good.predict(grid(size=3))[0]))
+    with pytest.raises(ValueError, match="one layout and schedule"):
+        BNNModel.fit_together([good, make("bnn", iterations=6)], [X, X], [y, y])
 
 
 @pytest.mark.parametrize("fused", [True, False])
