@@ -235,13 +235,16 @@ def _with_bias_row(width: int, columns: int, value: float, units: torch.Tensor |
 
 
 class _Backprop:
-    """The objective's gradient for one full batch, by hand, in preallocated buffers, for
+    """The MSE term's gradient for one full batch, by hand, in preallocated buffers, for
     S networks of one layout trained side by side (S >= 1) on S data sets of one size n.
 
     Activations are unit-major, (S, units, n): a layer is then one batch of
     (out, in + 1) x (in + 1, n) products, which is faster than (n, in) x (in, out) at these
     sizes. Each layer's input carries one extra constant row that multiplies the bias
     column of its block, so a single product also gives the weight and bias gradients.
+    Every product writes into a contiguous (S, rows, columns) buffer, the layout that
+    torch's batched kernel takes whole (it splits a strided output into one call per
+    network); the layer's gradient stays in such a buffer, `grads`, for the optimiser.
 
     Side by side, each network's numbers are those it gets alone: every product is one
     matrix per network, and every elementwise kernel walks each network's slab as a row of
@@ -258,22 +261,19 @@ class _Backprop:
     """
 
     def __init__(
-        self,
-        layout: _Layout,
-        params: torch.Tensor,
-        grad: torch.Tensor,
-        x: torch.Tensor,
-        target: torch.Tensor,
-        p: float,
+        self, layout: _Layout, params: torch.Tensor, x: torch.Tensor, target: torch.Tensor, p: float
     ) -> None:
-        """`params` and `grad` are (S, size) (or (size,) for S = 1), `x` is (S, n, d) (or
-        (n, d)) and `target` (S, n) (or (n,))."""
+        """`params` is (S, size) (or (size,) for S = 1), `x` is (S, n, d) (or (n, d)) and
+        `target` (S, n) (or (n,))."""
         x = x.unsqueeze(0) if x.dim() == 2 else x
         count, n, d = x.shape
         self.n = n
         scale = 1.0 / (1.0 - p)
         self.blocks = layout.batched_blocks(params.view(count, layout.size))
-        self.grad_blocks = layout.batched_blocks(grad.view(count, layout.size))
+        #: Each layer's gradient of the MSE term, (S, out, in + 1) like its block [W | b].
+        self.grads = [
+            torch.zeros(count, rows, columns, dtype=_DTYPE) for rows, columns in layout.block_shapes
+        ]
         # The transposed weights W^T (in, out) of every layer after the first, as views.
         self.weights_t = [block[:, :, :-1].transpose(1, 2) for block in self.blocks[1:]]
         stored = [torch.empty(count, width + 1, n, dtype=_DTYPE) for width in layout.sizes[:-1]]
@@ -287,41 +287,40 @@ class _Backprop:
         self.inputs_t = [stored[0].transpose(1, 2).contiguous(), *(h.transpose(1, 2) for h in stored[1:])]
         self.units = [hidden[:, :-1] for hidden in stored[1:]]  # the g rows each hidden layer writes
         self.flat_inputs = [hidden.view(-1) for hidden in stored[1:]]  # what the drops index
+        self.sums = [torch.empty(count, width, n, dtype=_DTYPE) for width in layout.sizes[1:-1]]  # z
         self.alphas = [1.0] + [scale] * (len(stored) - 1)  # true input = alpha * stored input
         self.target = target.reshape(count, 1, n)
         self.residual = torch.empty(count, 1, n, dtype=_DTYPE)
 
     def __call__(self, drops: Sequence[torch.Tensor] | None) -> torch.Tensor:
-        """Write the MSE term's gradient into `grad`; returns the (S, 1, n) residuals y_hat - y.
+        """Write the MSE term's gradient into `grads`; returns the (S, 1, n) residuals y_hat - y.
 
         `drops` holds each hidden layer's dropped units (flat indices into its stored
         input, as from `_DropStream`), or is None for no dropout.
         """
         blocks, inputs, alphas = self.blocks, self.inputs, self.alphas
         for layer, units in enumerate(self.units):
-            torch.baddbmm(units, blocks[layer], inputs[layer], beta=0.0, alpha=alphas[layer], out=units)
-            units.sigmoid_()
+            z = self.sums[layer]
+            torch.baddbmm(z, blocks[layer], inputs[layer], beta=0.0, alpha=alphas[layer], out=z)
+            torch.sigmoid(z, out=units)
             if drops is not None:
                 self.flat_inputs[layer].index_fill_(0, drops[layer], 0.0)
         # residual = y_hat - y in one product: beta = -1 on the target.
         torch.baddbmm(self.target, blocks[-1], inputs[-1], beta=-1.0, alpha=alphas[-1], out=self.residual)
         delta, factor = self.residual, 2.0 / self.n  # true delta = factor * delta
         for layer in range(len(blocks) - 1, -1, -1):
-            grad_block = self.grad_blocks[layer]
-            torch.baddbmm(
-                grad_block,
-                delta,
-                self.inputs_t[layer],
-                beta=0.0,
-                alpha=factor * alphas[layer],
-                out=grad_block,
-            )
+            grad = self.grads[layer]
+            torch.baddbmm(grad, delta, self.inputs_t[layer], beta=0.0, alpha=factor * alphas[layer], out=grad)
             if layer == 0:
                 break
             back = torch.bmm(self.weights_t[layer - 1], delta)
             delta = torch.ops.aten.sigmoid_backward(back, self.units[layer - 1])
             factor *= alphas[layer]
         return self.residual
+
+    def flat_gradient(self) -> torch.Tensor:
+        """The gradient as (S, size) flat vectors, in `_Layout` order."""
+        return torch.cat([grad.reshape(grad.shape[0], -1) for grad in self.grads], dim=1)
 
 
 class _MonteCarlo:
@@ -367,47 +366,42 @@ _FUSED_ADAM = getattr(torch, "_fused_adam_", None)
 
 
 class _Adam:
-    """Adam on flat parameter vectors, the same update as `torch.optim.Adam`.
+    """Adam on a list of parameter tensors, the same update as `torch.optim.Adam`.
 
-    `params` is one network's (size,) vector or S networks' (S, size) rows; the fused
-    kernel takes the rows as separate tensors, so each is updated exactly as it would be
-    alone. (The unfused fallback, for torch builds without that kernel, updates the rows
-    as one array.)
+    The fused kernel updates each tensor on its own, so a network's tensors (one per layer
+    and network, in training) are updated exactly as they would be alone. (The unfused
+    fallback, for torch builds without that kernel, loops over the tensors.)
     """
 
-    def __init__(self, params: torch.Tensor, learning_rate: float, *, fused: bool = True) -> None:
-        self.params = params
+    def __init__(self, params: Sequence[torch.Tensor], learning_rate: float, *, fused: bool = True) -> None:
+        self.params = list(params)
         self.learning_rate = learning_rate
-        self.exp_avg = torch.zeros_like(params)
-        self.exp_avg_sq = torch.zeros_like(params)
+        self.exp_avg = [torch.zeros_like(param) for param in self.params]
+        self.exp_avg_sq = [torch.zeros_like(param) for param in self.params]
         self.steps = 0
         self.fused = fused and _FUSED_ADAM is not None
         self._step_count = torch.zeros((), dtype=torch.float32)
-        rows = params.shape[-1]
-        self._lists = [
-            list(tensor.view(-1, rows).unbind(0)) for tensor in (params, self.exp_avg, self.exp_avg_sq)
-        ]
-        self._step_counts = [self._step_count] * len(self._lists[0])  # read, not written, by the kernel
+        self._step_counts = [self._step_count] * len(self.params)  # read, not written, by the kernel
 
-    def step(self, grad: torch.Tensor) -> None:
+    def step(self, grads: Sequence[torch.Tensor]) -> None:
+        self.steps += 1
         if self.fused:
-            self.steps += 1
             self._step_count.add_(1.0)
-            params, exp_avg, exp_avg_sq = self._lists
-            grads = [grad] if grad.dim() == 1 else list(grad.unbind(0))
             _FUSED_ADAM(
-                params, grads, exp_avg, exp_avg_sq, [], self._step_counts,
+                self.params, grads, self.exp_avg, self.exp_avg_sq, [], self._step_counts,
                 lr=self.learning_rate, beta1=_BETA1, beta2=_BETA2, weight_decay=0.0, eps=_EPS,
                 amsgrad=False, maximize=False,
             )  # fmt: skip
             return
-        self.steps += 1
         bias1 = 1.0 - _BETA1**self.steps
         bias2 = 1.0 - _BETA2**self.steps
-        self.exp_avg.lerp_(grad, 1.0 - _BETA1)
-        self.exp_avg_sq.mul_(_BETA2).addcmul_(grad, grad, value=1.0 - _BETA2)
-        denom = self.exp_avg_sq.sqrt().div_(math.sqrt(bias2)).add_(_EPS)
-        self.params.addcdiv_(self.exp_avg, denom, value=-self.learning_rate / bias1)
+        for param, grad, exp_avg, exp_avg_sq in zip(
+            self.params, grads, self.exp_avg, self.exp_avg_sq, strict=True
+        ):
+            exp_avg.lerp_(grad, 1.0 - _BETA1)
+            exp_avg_sq.mul_(_BETA2).addcmul_(grad, grad, value=1.0 - _BETA2)
+            denom = exp_avg_sq.sqrt().div_(math.sqrt(bias2)).add_(_EPS)
+            param.addcdiv_(exp_avg, denom, value=-self.learning_rate / bias1)
 
 
 # -- the model ---------------------------------------------------------------------------
@@ -585,24 +579,29 @@ def _train_side_by_side(
     layout = first._layout
     assert layout is not None
     params = torch.stack([network._params for network in networks])  # (S, size)
-    grad = torch.zeros_like(params)
-    weight_indicator = layout.weight_indicator()
-    l2_slopes = weight_indicator * (2.0 * first.l2)  # d/dw of l2 * sum(w^2); biases: 0
     p = first.dropout
-    backprop = _Backprop(layout, params, grad, torch.stack(xs), torch.stack(targets), p)
-    optimizer = _Adam(params, first.learning_rate)
+    backprop = _Backprop(layout, params, torch.stack(xs), torch.stack(targets), p)
+    blocks = layout.batched_blocks(params)
+    # d/dw of l2 * sum(w^2), per layer block [W | b] and network: biases are not penalised.
+    slopes = [torch.full_like(grad, 2.0 * first.l2) for grad in backprop.grads]
+    for slope in slopes:
+        slope[:, :, -1] = 0.0
+    # One tensor per network and layer, for the optimiser: each updated as it is alone.
+    optimizer = _Adam([block[s] for s in range(len(networks)) for block in blocks], first.learning_rate)
+    grads = [grad[s] for s in range(len(networks)) for grad in backprop.grads]
     n = xs[0].shape[0]
     drops = _DropStream(n, first.hidden, p, [network._generator for network in networks]) if p > 0.0 else None
     residual = torch.zeros(len(networks), 1, n)
     # Lean loop: every gradient entry is overwritten each step (no zeroing needed), and
-    # nothing leaves torch until the loop ends. For S rows, grad += params * slopes walks
-    # each row as one inner loop, as for a lone network.
+    # nothing leaves torch until the loop ends. grad += params * slope walks each
+    # network's block as an inner loop of its own (the blocks are strided views), as for a
+    # lone network.
     with torch.no_grad():
         for _ in range(first.iterations):
             residual = backprop(drops.next() if drops is not None else None)
-            grad.addcmul_(params, l2_slopes)
-            optimizer.step(grad)
-        penalties = params.square().mul_(weight_indicator).sum(dim=1)
+            torch._foreach_addcmul_(backprop.grads, blocks, slopes)
+            optimizer.step(grads)
+        penalties = params.square().mul_(layout.weight_indicator()).sum(dim=1)
         mses = residual.square().mean(dim=(1, 2))
     errors: list[ModelError | None] = []
     for row, network in enumerate(networks):

@@ -488,9 +488,9 @@ def test_bnn_hand_written_gradient_matches_autograd() -> None:
     drops = _DropStream(30, model.hidden, p, torch.Generator().manual_seed(1)).next()
     assert all(len(d) > 0 for d in drops)
 
-    grad = torch.zeros_like(params)
-    residual = _Backprop(layout, params, grad, x, target, p)(drops)
-    grad += 2 * l2 * params * layout.weight_indicator()
+    backprop = _Backprop(layout, params, x, target, p)
+    residual = backprop(drops)
+    grad = backprop.flat_gradient()[0] + 2 * l2 * params * layout.weight_indicator()
     reference_residual, reference_grad = _autograd_objective(
         layout, params, x, target, drops, model.hidden, p, l2
     )
@@ -516,9 +516,9 @@ def test_bnn_side_by_side_gradients_are_each_networks_own() -> None:
     joined = _DropStream(n, hidden, p, generators).next()
     alone = [_DropStream(n, hidden, p, torch.Generator().manual_seed(10 + s)).next() for s in range(3)]
 
-    grad = torch.zeros_like(params)
-    residual = _Backprop(layout, params, grad, xs, targets, p)(joined)
-    grad += 2 * l2 * params * layout.weight_indicator()
+    backprop = _Backprop(layout, params, xs, targets, p)
+    residual = backprop(joined)
+    grad = backprop.flat_gradient() + 2 * l2 * params * layout.weight_indicator()
     for s in range(3):
         # The joined drops are network s's own drops, moved into its slab of each layer.
         for layer, width in enumerate(hidden):
@@ -586,11 +586,11 @@ def test_bnn_adam_matches_torch_adam(fused: bool) -> None:
     start = torch.randn(40, generator=generator)
     ours = start.clone()
     theirs = start.clone().requires_grad_()
-    adam = _Adam(ours, 1e-2, fused=fused)
+    adam = _Adam([ours], 1e-2, fused=fused)
     reference = torch.optim.Adam([theirs], lr=1e-2)
     for _ in range(30):
         gradient = torch.randn(40, generator=generator)
-        adam.step(gradient)
+        adam.step([gradient])
         theirs.grad = gradient.clone()
         reference.step()
     torch.testing.assert_close(ours, theirs.detach(), rtol=1e-5, atol=1e-7)
