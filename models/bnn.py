@@ -194,21 +194,31 @@ class _DropStream:
         self._used = 0
 
     def _refill(self) -> None:
-        segments, indices, counts = [], [], None
+        segments, indices, counts = [], [], []
         for generator, offsets in zip(self.generators, self._network_offsets, strict=True):
             positions = _drop_positions(self.block * self.per_step, self.p, generator)
             network_counts = torch.searchsorted(positions, self._bounds).diff()
             segment = torch.repeat_interleave(torch.arange(len(network_counts)), network_counts)
             indices.append(positions - self._starts[segment] + offsets[segment])
             segments.append(segment)
-            counts = network_counts if counts is None else counts + network_counts
-        assert counts is not None
+            counts.append(network_counts)
         if len(indices) == 1:
-            joined = indices[0]
-        else:  # group by segment; within one, the order does not matter to index_fill_
-            order = torch.argsort(torch.cat(segments), stable=True)
-            joined = torch.cat(indices)[order]
-        pieces = torch.split(joined, counts.tolist())
+            joined, total = indices[0], counts[0]
+        else:
+            # Join the networks' pieces of each segment, network 0's first: network s's
+            # element i of segment k moves by (where segment k starts in the joined array)
+            # + (what networks before s put there) - (where segment k starts in its own).
+            per_network = torch.stack(counts)  # (S, segments)
+            total = per_network.sum(dim=0)
+            shift = (
+                (total.cumsum(0) - total)[None, :]
+                + (per_network.cumsum(0) - per_network)
+                - (per_network.cumsum(1) - per_network)
+            )
+            joined = torch.empty(int(total.sum()), dtype=torch.int64)
+            for row, (segment, own) in enumerate(zip(segments, indices, strict=True)):
+                joined[torch.arange(len(own)) + shift[row, segment]] = own
+        pieces = torch.split(joined, total.tolist())
         layers = len(self.widths)
         self._steps = [tuple(pieces[s * layers : (s + 1) * layers]) for s in range(self.block)]
         self._used = 0
