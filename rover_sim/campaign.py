@@ -57,7 +57,7 @@ from rover_sim.errors import UserError
 from rover_sim.run import MODES, RunConfig, write_json_atomic
 from terrains.atomic import atomic_path
 
-__all__ = ["Trial", "load_campaign", "select", "run_campaign", "campaign_table"]
+__all__ = ["DEFAULT_LOCKSTEP", "Trial", "load_campaign", "select", "run_campaign", "campaign_table"]
 
 #: Keys of the campaign file and of each ``[[strategies]]`` entry.
 TOP_KEYS = {
@@ -69,6 +69,9 @@ TERRAIN_KEYS = {"name", "label", "noise_variance", "options"}
 #: What ``--only KEY=V1,V2`` can select on.
 FILTER_KEYS = ("terrains", "models", "strategies", "seeds")
 BACKENDS = ("local", "ray")
+#: Trials per lockstep group by default (see the module docstring): past about 8 networks
+#: the batched loop gains little more per network, and smaller groups balance the workers.
+DEFAULT_LOCKSTEP = 8
 
 
 @dataclass(frozen=True)
@@ -541,7 +544,7 @@ def run_campaign(
     ray_address: str | None = None,
     progress: bool = True,
     on_result: Callable[[str, str | None], None] | None = None,
-    lockstep: int = 8,
+    lockstep: int = DEFAULT_LOCKSTEP,
 ) -> dict[str, list[str]]:
     """Run the trials not yet finished or failed; returns ids by outcome.
 

@@ -483,7 +483,7 @@ def _parser() -> argparse.ArgumentParser:
     campaign.add_argument(
         "--lockstep",
         type=int,
-        default=8,
+        default=8,  # = rover_sim.campaign.DEFAULT_LOCKSTEP, which is imported only when a campaign runs
         metavar="N",
         help="train up to N trials' BNNs side by side in one worker, each exactly as alone "
         "(default 8; 1 runs every trial alone)",

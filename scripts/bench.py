@@ -152,8 +152,9 @@ def reference_bnn_step(
 
 def bench_bnn(
     seeds: int, iterations: int, passes: int, threads: int = 1, judge: bool = True
-) -> dict[str, Any]:
-    """One BNN step, reference against ours; with `judge`, also whether their RMS differ."""
+) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """One BNN step, reference against ours; with `judge`, also whether their RMS differ.
+    Returns the row and our predictive means, one per seed."""
     import torch
 
     from models.bnn import BNNModel
@@ -162,7 +163,7 @@ def bench_bnn(
     torch.set_num_threads(threads)
 
     cells, truth = _field("parabola")
-    reference_s, ours_s, rms = [], [], {"reference": [], "ours": []}
+    reference_s, ours_s, rms, means = [], [], {"reference": [], "ours": []}, []
     for seed in range(seeds):
         X, y = _samples(cells, truth, 220, seed)
         started = time.perf_counter()
@@ -175,11 +176,12 @@ def bench_bnn(
         mean, _ = model.predict(cells)
         ours_s.append(time.perf_counter() - started)
         rms["ours"].append(_rms(mean, truth))
+        means.append(mean)
     torch.set_num_threads(before)
     row = _row(f"bnn, parabola, one step: {iterations} iterations + {passes} MC passes, 220 samples, "
                f"{threads} thread{'s' if threads > 1 else ''}", reference_s, ours_s)  # fmt: skip
     if not judge:
-        return row
+        return row, means
     reference_rms, ours_rms = np.asarray(rms["reference"]), np.asarray(rms["ours"])
     # Indistinguishable: the means differ by less than two standard errors of their
     # difference (a two-sample test at about the 5 % level; sample variances, ddof 1).
@@ -193,6 +195,33 @@ def bench_bnn(
         seeds=seeds, reference_rms=float(reference_rms.mean()), ours_rms=float(ours_rms.mean()),
         rms_sd=float(spread), rms_difference_se=error, quality_ok=quality_ok,
     )  # fmt: skip
+    return row, means
+
+
+def bench_bnn_lockstep(
+    lone: dict[str, Any], lone_means: list[np.ndarray], group: int, iterations: int, passes: int
+) -> dict[str, Any]:
+    """One step of ``group`` BNN trials trained in lockstep (as campaigns run them), per
+    network, against the lone row's reference time; and whether each network's prediction
+    is bitwise the one it gets alone (the lone row's seeds 0..group-1)."""
+    import torch
+
+    from models.bnn import BNNModel
+
+    torch.set_num_threads(1)
+    cells, truth = _field("parabola")
+    data = [_samples(cells, truth, 220, seed) for seed in range(group)]
+    models = [BNNModel(seed=seed, iterations=iterations, mc_samples=passes) for seed in range(group)]
+    started = time.perf_counter()
+    errors = BNNModel.fit_together(models, [X for X, _ in data], [y for _, y in data])
+    means = [model.predict(cells)[0] for model in models]
+    per_network = (time.perf_counter() - started) / group
+    assert errors == [None] * group, errors
+    same = [np.array_equal(mean, lone_mean) for mean, lone_mean in zip(means, lone_means, strict=False)]
+    row = _row(f"bnn, parabola, one step per network, {group} trials in lockstep, 1 thread", [lone["reference_s"]],
+               [per_network])  # fmt: skip
+    row.update(group=group, lone_s=lone["ours_s"], gain_over_lone=lone["ours_s"] / per_network,
+               bitwise_equal_to_lone=bool(same) and all(same), compared_seeds=len(same))  # fmt: skip
     return row
 
 
@@ -217,8 +246,11 @@ def bench_physics(legs: int) -> list[dict[str, Any]]:
     return rows
 
 
-def _step_costs(model: str, n_values: list[int], iterations: int, passes: int, reference: bool) -> np.ndarray:
-    """Seconds per step (fit + predict on 441 cells) at each n, for a linear fit in n."""
+def _step_costs(
+    model: str, n_values: list[int], iterations: int, passes: int, reference: bool, group: int = 1
+) -> np.ndarray:
+    """Seconds per step (fit + predict on 441 cells) at each n, for a linear fit in n; for
+    the BNN with ``group`` > 1, per network of a group trained in lockstep."""
     from models.bnn import BNNModel
     from models.gp import GPModel
 
@@ -230,9 +262,12 @@ def _step_costs(model: str, n_values: list[int], iterations: int, passes: int, r
         if model == "bnn" and reference:
             reference_bnn_step(X, y, cells, iterations, passes, 0)
         elif model == "bnn":
-            bnn = BNNModel(iterations=iterations, mc_samples=passes)
-            bnn.fit(X, y)
-            bnn.predict(cells)
+            networks = [
+                BNNModel(seed=seed, iterations=iterations, mc_samples=passes) for seed in range(group)
+            ]
+            BNNModel.fit_together(networks, [X] * group, [y] * group)
+            for network in networks:
+                network.predict(cells)
         else:
             gp = GPModel(optimizer="adam" if reference else "lbfgs")
             if not reference:
@@ -240,39 +275,57 @@ def _step_costs(model: str, n_values: list[int], iterations: int, passes: int, r
                 started = time.perf_counter()
             gp.fit(X, y)
             gp.predict(cells)
-        costs.append(time.perf_counter() - started)
+        costs.append((time.perf_counter() - started) / (group if model == "bnn" and not reference else 1))
     return np.polyfit(n_values, costs, 1)  # seconds = slope * n + intercept
+
+
+def _makespan(jobs: list[float], workers: int) -> float:
+    """When the last of ``jobs`` (seconds, in submission order) ends, each taken by the
+    first free worker, as a process pool takes them."""
+    free = [0.0] * workers
+    for seconds in jobs:
+        free[free.index(min(free))] += seconds
+    return max(free)
 
 
 def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: float) -> dict[str, Any]:
     """The paper's campaign on 2 workers, from per-step costs measured at a few n.
 
     Each step's cost is modelled as linear in the sample count n (the network's batch;
-    the GP's solves are small at these n), fitted to measured fit + predict times, summed
-    over n = 10..N for each environment's N, times 5 strategies × 3 seeds, plus a
-    per-step overhead (strategy, metrics, log) measured from grid runs, then halved for
-    two workers. ``scale`` converts a shortened BNN schedule's measurement (smoke mode)
-    back to the full 10,000 iterations, roughly (the MC passes are scaled with it).
+    the GP's solves are small at these n), fitted to measured fit + predict times, plus a
+    per-step overhead (strategy, metrics, log) measured from grid runs. The campaign's own
+    trial list is cut into the lockstep groups it runs (`rover_sim.campaign`); a group
+    costs the sum over its steps n = 10..N of its networks' per-network cost in lockstep,
+    and the groups go to two workers in order, each to the first one free. The reference
+    runs every trial alone with the paper's loops. ``scale`` converts a shortened BNN
+    schedule's measurement (smoke mode) back to the full 10,000 iterations, roughly (the
+    MC passes are scaled with it).
     """
+    from rover_sim.campaign import DEFAULT_LOCKSTEP, _groups, load_campaign
+
+    trials = load_campaign(HERE / "campaigns" / "paper.toml")
+    samples = {label: count for label, (count, _, _) in ENVIRONMENTS.items()}
     n_values = [40, 130, 220]
-    totals = {}
+    totals, workers = {}, 2
     for label, reference in (("reference", True), ("ours", False)):
-        total = 0.0
+        lockstep = 1 if reference else DEFAULT_LOCKSTEP
+        costs = {}
         for model in ("gp", "bnn"):
-            slope, intercept = _step_costs(model, n_values, iterations, passes, reference)
+            group = DEFAULT_LOCKSTEP if model == "bnn" and not reference else 1
+            slope, intercept = _step_costs(model, n_values, iterations, passes, reference, group)
             if model == "bnn":
                 slope, intercept = slope * scale, intercept * scale
-            for samples, _, count in ENVIRONMENTS.values():
-                n = np.arange(SEED_SAMPLES, samples + 1)
-                total += (
-                    count
-                    * STRATEGIES
-                    * SEEDS
-                    * float(np.sum(np.maximum(slope * n + intercept, 0) + overhead_s))
-                )
-        totals[label] = total / 2.0  # two workers
+            costs[model] = (slope, intercept)
+        jobs = []
+        for members in _groups(trials, lockstep):
+            config = members[0].config
+            slope, intercept = costs[config.model]
+            n = np.arange(SEED_SAMPLES, samples[config.terrain] + 1)
+            jobs.append(len(members) * float(np.sum(np.maximum(slope * n + intercept, 0) + overhead_s)))
+        totals[label] = _makespan(jobs, workers)
     return {
-        "name": "campaign: the paper's 180 grid trials, full BNN schedule, 2 workers (estimate)",
+        "name": f"campaign: the paper's 180 grid trials, full BNN schedule, {workers} workers, BNN trials "
+                f"in lockstep groups of up to {DEFAULT_LOCKSTEP} (estimate)",
         "reference_s": totals["reference"], "ours_s": totals["ours"], "ratio": totals["reference"] / totals["ours"],
         "ours_hours": totals["ours"] / 3600.0,
     }  # fmt: skip
@@ -337,9 +390,14 @@ def main(argv: list[str] | None = None) -> int:
     # Ten seeds: the RMS of one step varies by about 12 % from seed to seed, and a step can
     # sit on the sigmoid's early plateau for some initial weights and dropout draws with
     # either loop, so three seeds tell little apart.
-    show(bench_bnn(seeds=2 if smoke else 10, iterations=iterations, passes=passes))
+    lone, lone_means = bench_bnn(seeds=2 if smoke else 10, iterations=iterations, passes=passes)
+    show(lone)
+    # As campaigns run BNN trials: a group in lockstep, each network exactly as alone.
+    from rover_sim.campaign import DEFAULT_LOCKSTEP
+
+    show(bench_bnn_lockstep(lone, lone_means, DEFAULT_LOCKSTEP, iterations, passes))
     # A lone step on both cores: timing only (two seeds cannot judge the RMS).
-    show(bench_bnn(seeds=2, iterations=iterations, passes=passes, threads=2, judge=False))
+    show(bench_bnn(seeds=2, iterations=iterations, passes=passes, threads=2, judge=False)[0])
     for row in bench_physics(legs=3 if smoke else 40):
         show(row)
     overhead = step_overhead()

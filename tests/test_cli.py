@@ -315,3 +315,11 @@ def test_campaign_lockstep_below_one_is_a_user_error(tmp_path):
     )
     assert_user_error(result, "--lockstep must be >= 1", "got 0")
     assert not (tmp_path / "c").exists(), "a refused campaign wrote its folder"
+
+
+def test_campaign_lockstep_default_is_the_campaign_modules():
+    from rover_sim.campaign import DEFAULT_LOCKSTEP
+    from rover_sim.cli import _parser
+
+    arguments = _parser().parse_args(["campaign", "c.toml", "--out", "o"])
+    assert arguments.lockstep == DEFAULT_LOCKSTEP
