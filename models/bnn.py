@@ -45,6 +45,13 @@ kernels per step small (about 23):
 A step is about 6-7x cheaper than the eager autograd + `torch.optim.Adam` + `nn.Dropout`
 loop (220 points, one CPU thread). The Monte Carlo passes run side by side as columns of
 the same unit-major products, with the first layer computed once.
+
+Several networks side by side. `BNNModel.fit_together` trains S networks of one layout
+and schedule, each on its own data of one size, in one loop of batched products (one
+matrix per network in each), so the per-kernel overhead is paid once for all of them;
+campaigns use it for their trials in lockstep (`rover_sim.lockstep`). Each network's
+numbers are exactly those of its own `fit` (see `_Backprop`); a lone `fit` is the same
+loop with S = 1.
 """
 
 from __future__ import annotations

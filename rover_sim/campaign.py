@@ -52,7 +52,6 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from rover_sim.episode import Fitter
 from rover_sim.errors import UserError
 from rover_sim.run import MODES, RunConfig, write_json_atomic
 from terrains.atomic import atomic_path
@@ -235,6 +234,13 @@ def load_campaign(path: str | Path) -> list[Trial]:
     return trials
 
 
+def _terrain_key(config: RunConfig) -> str:
+    """Trials with equal keys run on equal terrains."""
+    return json.dumps(
+        [config.terrain, config.terrain_options, config.world_scale], sort_keys=True, default=str
+    )
+
+
 def _preflight(trials: list[Trial], path: Path) -> None:
     """Build every trial's terrain, strategy and model once, so that a bad name, option or
     sample count is an error now rather than a failed trial hours into the campaign."""
@@ -244,9 +250,7 @@ def _preflight(trials: list[Trial], path: Path) -> None:
     terrains: dict[str, Any] = {}
     for trial in trials:
         config = trial.config
-        key = json.dumps(
-            [config.terrain, config.terrain_options, config.world_scale], sort_keys=True, default=str
-        )
+        key = _terrain_key(config)
         try:
             if key not in terrains:
                 terrains[key] = load_terrain(config)
@@ -256,7 +260,7 @@ def _preflight(trials: list[Trial], path: Path) -> None:
 
 
 def _execute_trial(
-    trial: Trial, folder: Path, threads: int, fitter: Fitter | None = None
+    trial: Trial, folder: Path, threads: int, lockstep: _Lockstep | None = None
 ) -> dict[str, Any] | None:
     """Run one trial into ``folder``; returns None, or the failure record if it raised."""
     import torch
@@ -266,7 +270,11 @@ def _execute_trial(
     torch.set_num_threads(threads)
     shutil.rmtree(folder, ignore_errors=True)
     try:
-        execute(trial.config, folder, overwrite=True, fitter=fitter)
+        if lockstep is None:
+            execute(trial.config, folder, overwrite=True)
+        else:
+            terrain = lockstep.terrain(trial.config)
+            execute(trial.config, folder, overwrite=True, fitter=lockstep.fit, terrain=terrain)
     except Exception as error:  # noqa: BLE001 - a failed trial is an outcome of the campaign
         shutil.rmtree(folder, ignore_errors=True)
         return {
@@ -284,12 +292,12 @@ def _record_failure(trials_dir: Path, record: dict[str, Any]) -> None:
 
 
 def _run_trial(
-    trial: Trial, trials_dir: str, threads: int, fitter: Fitter | None = None
+    trial: Trial, trials_dir: str, threads: int, lockstep: _Lockstep | None = None
 ) -> tuple[str, str | None]:
     """Run one trial into its partial folder, then rename it. Returns (id, error)."""
     final = Path(trials_dir) / trial.id
     partial = final.with_name(final.name + ".partial")
-    record = _execute_trial(trial, partial, threads, fitter)
+    record = _execute_trial(trial, partial, threads, lockstep)
     if record is not None:
         _record_failure(Path(trials_dir), record)
         return trial.id, record["error"]
@@ -297,27 +305,53 @@ def _run_trial(
     return trial.id, None
 
 
-def _in_lockstep(trials: list[Trial], run: Callable[[Trial, Fitter | None], Any]) -> list[Any]:
-    """``run(trial, fitter)`` for every trial: alone for one, else as threads of a `Lockstep`."""
+class _Lockstep:
+    """A group's `rover_sim.lockstep.Lockstep`, and the terrains its trials share (read
+    only; one copy per group instead of one per trial)."""
+
+    def __init__(self) -> None:
+        from rover_sim.lockstep import Lockstep
+
+        self._lockstep = Lockstep(on_fit=_report_fit)
+        self.fit = self._lockstep.fit
+        self._terrains: dict[str, Any] = {}
+
+    def terrain(self, config: RunConfig) -> Any:
+        """The terrain of ``config``, loaded once per group; None if it cannot be loaded
+        (the trial then loads it itself, and fails with the error)."""
+        from rover_sim.run import load_terrain
+
+        key = _terrain_key(config)
+        if key not in self._terrains:
+            try:
+                self._terrains[key] = load_terrain(config)
+            except Exception:  # noqa: BLE001 - reported by the trial's own run
+                self._terrains[key] = None
+        return self._terrains[key]
+
+    def run(self, jobs: list[Callable[[], Any]]) -> list[Any]:
+        outcomes = self._lockstep.run(jobs)
+        for outcome in outcomes:
+            if isinstance(outcome, BaseException):  # not a trial's failure (those are records)
+                raise outcome
+        return outcomes
+
+
+def _in_lockstep(trials: list[Trial], run: Callable[[Trial, _Lockstep | None], Any]) -> list[Any]:
+    """``run(trial, lockstep)`` for every trial: alone for one, else in one `_Lockstep`."""
     if len(trials) == 1:
         return [run(trials[0], None)]
-    from rover_sim.lockstep import Lockstep
-
-    lockstep = Lockstep(on_fit=_report_fit)
-    outcomes = lockstep.run([lambda trial=trial: run(trial, lockstep.fit) for trial in trials])
-    for outcome in outcomes:
-        if isinstance(outcome, BaseException):  # not a trial's failure (those are records)
-            raise outcome
-    return outcomes
+    lockstep = _Lockstep()
+    return lockstep.run([lambda trial=trial: run(trial, lockstep) for trial in trials])
 
 
 def _run_group(trials: list[Trial], trials_dir: str, threads: int) -> list[tuple[str, str | None]]:
     """Local worker: run a group of trials (see `_groups`); returns (id, error) for each."""
-    return _in_lockstep(trials, lambda trial, fitter: _run_trial(trial, trials_dir, threads, fitter))
+    return _in_lockstep(trials, lambda trial, lockstep: _run_trial(trial, trials_dir, threads, lockstep))
 
 
 def _run_trial_detached(
-    trial: Trial, threads: int, fitter: Fitter | None = None
+    trial: Trial, threads: int, lockstep: _Lockstep | None = None
 ) -> tuple[str, dict[str, bytes] | None, dict[str, Any] | None]:
     """Run one trial in a scratch folder on whichever node runs it and return its files as
     bytes, so that a cluster needs no file system shared with the driver."""
@@ -325,7 +359,7 @@ def _run_trial_detached(
 
     with tempfile.TemporaryDirectory(prefix="rover-sim-trial-") as scratch:
         folder = Path(scratch) / trial.id
-        record = _execute_trial(trial, folder, threads, fitter)
+        record = _execute_trial(trial, folder, threads, lockstep)
         if record is not None:
             return trial.id, None, record
         files = {
@@ -340,7 +374,7 @@ def _run_group_detached(
     trials: list[Trial], threads: int
 ) -> list[tuple[str, dict[str, bytes] | None, dict[str, Any] | None]]:
     """Ray task: `_run_trial_detached` for a group of trials, in lockstep."""
-    return _in_lockstep(trials, lambda trial, fitter: _run_trial_detached(trial, threads, fitter))
+    return _in_lockstep(trials, lambda trial, lockstep: _run_trial_detached(trial, threads, lockstep))
 
 
 #: Where a local worker tells the campaign process of each batched fit (set by `_worker_init`).

@@ -306,7 +306,7 @@ def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: fl
     trials = load_campaign(HERE / "campaigns" / "paper.toml")
     samples = {label: count for label, (count, _, _) in ENVIRONMENTS.items()}
     n_values = [40, 130, 220]
-    totals, workers = {}, 2
+    totals, workers, models_per_step = {}, 2, {}
     for label, reference in (("reference", True), ("ours", False)):
         lockstep = 1 if reference else DEFAULT_LOCKSTEP
         costs = {}
@@ -316,6 +316,7 @@ def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: fl
             if model == "bnn":
                 slope, intercept = slope * scale, intercept * scale
             costs[model] = (slope, intercept)
+            models_per_step[f"{label}_{model}_step_s"] = f"{intercept:.3g} + {slope:.3g} * n"
         jobs = []
         for members in _groups(trials, lockstep):
             config = members[0].config
@@ -327,7 +328,7 @@ def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: fl
         "name": f"campaign: the paper's 180 grid trials, full BNN schedule, {workers} workers, BNN trials "
                 f"in lockstep groups of up to {DEFAULT_LOCKSTEP} (estimate)",
         "reference_s": totals["reference"], "ours_s": totals["ours"], "ratio": totals["reference"] / totals["ours"],
-        "ours_hours": totals["ours"] / 3600.0,
+        "ours_hours": totals["ours"] / 3600.0, **models_per_step,
     }  # fmt: skip
 
 

@@ -2,9 +2,10 @@
 """Reproduce the paper's grid-mode comparison and print its metrics as a table.
 
 GP and BNN x {snake, spiral, AL-nn, AL-local, AL-global} on the noiseless parabola and
-Townsend, 3 seeds each, as in Table 2 of Akins & Zhu. Every trial writes its run folder
-under ``--out``; a trial whose ``metrics.json`` already exists is read, not rerun, so an
-interrupted reproduction resumes where it stopped.
+Townsend, 3 seeds each, as in Table 2 of Akins & Zhu. The trials run as a campaign
+(`rover_sim.campaign`: worker processes, BNN trials in lockstep groups) into
+``--out``/trials/; a finished trial is read, not rerun, so an interrupted reproduction
+resumes where it stopped.
 
 The paper's BNN schedule is 10,000 Adam iterations per sample; ``--bnn-iterations`` takes
 fewer to fit in a session, and the table states the number used.
@@ -16,9 +17,9 @@ import argparse
 import json
 import os
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 STRATEGIES = {
     "SB snake": ("snake", None),
@@ -27,30 +28,6 @@ STRATEGIES = {
     "AL-local": ("active", "local"),
     "AL-global": ("active", "global"),
 }
-
-
-def _trial(job: dict) -> dict:
-    """Run (or read back) one trial in a worker; returns its metrics document."""
-    import torch
-
-    from rover_sim.run import RunConfig, execute
-
-    torch.set_num_threads(job["threads"])
-    out = Path(job["out"])
-    if (out / "metrics.json").exists():
-        return json.loads((out / "metrics.json").read_text())
-    model_options = {"iterations": job["bnn_iterations"]} if job["model"] == "bnn" else {}
-    config = RunConfig(
-        terrain=job["terrain"],
-        model=job["model"],
-        strategy=job["strategy"],
-        horizon=job["horizon"],
-        seed=job["seed"],
-        samples=job["samples"],
-        model_options=model_options,
-        mode="grid",
-    )
-    return execute(config, out, overwrite=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,52 +60,45 @@ def main(argv: list[str] | None = None) -> int:
     if args.bnn_iterations < 1 or args.workers < 1:
         print("reproduce_paper: --bnn-iterations and --workers must be >= 1", file=sys.stderr)
         return 2
+    from rover_sim.campaign import Trial, run_campaign
+    from rover_sim.run import RunConfig
+
     out = Path(args.out)
-    jobs = []
+    trials = []
     for terrain in args.terrains.split(","):
         for model in args.models.split(","):
             for label in labels:
                 strategy, horizon = STRATEGIES[label]
                 for seed in (int(s) for s in args.seeds.split(",")):
-                    # Settings are in the folder name, so a resumed run never reuses other settings.
+                    # Settings are in the trial's name, so a resumed run never reuses other settings.
                     tag = f"{model}{args.bnn_iterations}" if model == "bnn" else model
                     name = f"{terrain}-{tag}-{label.replace(' ', '-')}-n{args.samples or 'paper'}-seed{seed}"
-                    jobs.append(
-                        {
-                            "terrain": terrain,
-                            "model": model,
-                            "strategy": strategy,
-                            "horizon": horizon,
-                            "seed": seed,
-                            "samples": args.samples,
-                            "bnn_iterations": args.bnn_iterations,
-                            "threads": 1 if args.workers > 1 else max(1, (os.cpu_count() or 1)),
-                            "out": str(out / name),
-                            "label": label,
-                        }
+                    config = RunConfig(
+                        terrain=terrain,
+                        model=model,
+                        strategy=strategy,
+                        horizon=horizon,
+                        seed=seed,
+                        samples=args.samples,
+                        model_options={"iterations": args.bnn_iterations} if model == "bnn" else {},
+                        mode="grid",
                     )
+                    trials.append(Trial(name, config, terrain, label))
     print(
-        f"reproducing the paper in grid mode: {len(jobs)} trials, {args.workers} worker(s), "
+        f"reproducing the paper in grid mode: {len(trials)} trials, {args.workers} worker(s), "
         f"BNN iterations per sample = {args.bnn_iterations} (paper: 10000)",
         file=sys.stderr,
         flush=True,
     )
-    documents = []
-    started = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = {pool.submit(_trial, job): job for job in jobs}
-        for done, future in enumerate(as_completed(futures), 1):
-            job = futures[future]
-            document = future.result()
-            documents.append(document)
-            elapsed = time.perf_counter() - started
-            eta = elapsed / done * (len(jobs) - done)
-            print(
-                f"[{done}/{len(jobs)}] {job['terrain']} {job['model']} {job['label']} seed {job['seed']} "
-                f"({elapsed:.0f} s elapsed, ~{eta:.0f} s left)",
-                file=sys.stderr,
-                flush=True,
-            )
+    outcome = run_campaign(trials, out, workers=args.workers)
+    if outcome["failed"] or outcome["earlier_failed"]:
+        failed = outcome["failed"] + outcome["earlier_failed"]
+        print(
+            f"reproduce_paper: {len(failed)} trial(s) failed, e.g. {failed[0]}; see {out / 'trials'}/*.failed.json",
+            file=sys.stderr,
+        )
+        return 1
+    documents = [json.loads((out / "trials" / t.id / "metrics.json").read_text()) for t in trials]
     from rover_sim.tables import markdown_table, summarise
 
     rows = summarise(documents, order=list(STRATEGIES))

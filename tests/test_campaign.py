@@ -487,3 +487,23 @@ def test_bnn_trials_in_lockstep_give_exactly_their_lone_results(tmp_path):
                 np.testing.assert_array_equal(a[key], b[key])
     with pytest.raises(UserError, match="lockstep must be an integer >= 1"):
         run_campaign(trials, tmp_path / "bad", progress=False, lockstep=0)
+
+
+def test_bnn_lockstep_groups_on_ray_give_the_local_results(tmp_path, ray_head):
+    (tmp_path / "broken.py").write_text(BROKEN)
+    path = tmp_path / "bnn.toml"
+    path.write_text(BNN_CAMPAIGN.format(plugin=f"{tmp_path / 'broken.py'}:Broken"))
+    trials = load_campaign(path)
+    on_ray = run_campaign(
+        trials, tmp_path / "ray", backend="ray", ray_address=ray_head, progress=False, lockstep=3
+    )
+    local = run_campaign(trials, tmp_path / "local", workers=2, progress=False, lockstep=1)
+    assert sorted(on_ray["finished"]) == sorted(local["finished"]) and len(local["finished"]) == 4
+    assert sorted(on_ray["failed"]) == sorted(local["failed"]) and len(local["failed"]) == 2
+    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+    for name in local["finished"]:
+        remote = json.loads((tmp_path / "ray" / "trials" / name / "metrics.json").read_text())
+        here = json.loads((tmp_path / "local" / "trials" / name / "metrics.json").read_text())
+        assert {k: v for k, v in remote.items() if k not in timing} == {
+            k: v for k, v in here.items() if k not in timing
+        }, name
