@@ -531,6 +531,13 @@ class BNNModel(Model):
         networks = [model for model in models if isinstance(model, BNNModel)]
         if len(networks) != len(models):
             raise TypeError("BNNModel.fit_together takes BNN models only")
+        if len({id(network) for network in networks}) != len(networks):
+            raise ValueError("fit_together takes each network once")
+        # Checked before any network is touched (data of a bad shape has no key: its own
+        # fit reports it below).
+        keys = {network.batch_key(X) for network, X in zip(networks, Xs, strict=True)} - {None}
+        if len(keys) > 1:
+            raise ValueError("fit_together needs networks of one layout and schedule, with data of one shape")
         errors: list[Exception | None] = [None] * len(networks)
         ready, xs, targets = [], [], []
         for index, (network, X, y) in enumerate(zip(networks, Xs, ys, strict=True)):
@@ -544,10 +551,6 @@ class BNNModel(Model):
             targets.append(target)
         if ready:
             chosen = [networks[index] for index in ready]
-            if len({network.batch_key(x) for network, x in zip(chosen, xs, strict=True)}) != 1:
-                raise ValueError(
-                    "fit_together needs networks of one layout and schedule, with data of one shape"
-                )
             for index, error in zip(ready, _train_side_by_side(chosen, xs, targets), strict=True):
                 errors[index] = error
         return errors

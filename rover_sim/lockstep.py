@@ -108,7 +108,13 @@ class Lockstep:
         waiting, self._waiting = self._waiting, []
         batches: dict[Hashable, list[_Request]] = {}
         for number, request in enumerate(waiting):
-            key = request.model.batch_key(request.X) if fits_together(request.model) else None
+            key = None
+            if fits_together(request.model):
+                try:
+                    key = request.model.batch_key(request.X)
+                    hash(key)
+                except Exception:  # noqa: BLE001 - a model whose key fails fits alone
+                    key = None
             # A key groups models of one class only; a fit without one goes alone.
             group = (type(request.model), key) if key is not None else number
             batches.setdefault(group, []).append(request)

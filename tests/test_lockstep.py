@@ -147,3 +147,16 @@ def test_bnn_episodes_in_lockstep_equal_lone_episodes(size):
             assert all(s is None or s >= 0 for s in joint.fit_seconds)
     finally:
         torch.set_num_threads(threads)
+
+
+def test_a_model_whose_batch_key_fails_fits_alone():
+    class BadKey(Batched):
+        def batch_key(self, X):
+            raise RuntimeError("no key")
+
+    Batched.batches = []
+    lockstep = Lockstep()
+    models = [BadKey("p"), BadKey("q")]
+    results = lockstep.run([lambda model=model: episode(model, 2, lockstep) for model in models])
+    assert results == models
+    assert sorted(Batched.batches) == [["p"], ["p"], ["q"], ["q"]]

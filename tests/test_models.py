@@ -574,8 +574,13 @@ def test_bnn_fit_together_reports_each_networks_own_errors() -> None:
     errors = BNNModel.fit_together([good, bad], [X, X], [y, np.full(8, np.nan)])
     assert errors[0] is None and isinstance(errors[1], ModelError)
     assert np.all(np.isfinite(good.predict(grid(size=3))[0]))
+    other = make("bnn", iterations=6, warm_start=False)
+    before = good._params.clone()
     with pytest.raises(ValueError, match="one layout and schedule"):
-        BNNModel.fit_together([good, make("bnn", iterations=6)], [X, X], [y, y])
+        BNNModel.fit_together([good, other], [X, X], [y, y])
+    assert torch.equal(good._params, before) and other._params is None, "a refused batch touched a network"
+    with pytest.raises(ValueError, match="each network once"):
+        BNNModel.fit_together([good, good], [X, X], [y, y])
 
 
 @pytest.mark.parametrize("fused", [True, False])
