@@ -238,16 +238,20 @@ class _DropStream:
         return step
 
 
-def _with_bias_row(width: int, columns: int, value: float, units: torch.Tensor | None = None) -> torch.Tensor:
-    """A (width + 1, columns) layer input whose last row is the constant `value`.
+def _with_bias_row(
+    width: int, columns: int, value: float, units: torch.Tensor | None = None, *, networks: int | None = None
+) -> torch.Tensor:
+    """A (width + 1, columns) layer input whose last row is the constant `value`, or
+    (networks, width + 1, columns), one such input per network.
 
-    The first `width` rows hold a copy of `units` (width, columns) if given; otherwise
-    they are left for the caller to write.
+    The first `width` rows hold a copy of `units` ((width, columns), or one per network)
+    if given; otherwise they are left for the caller to write.
     """
-    stored = torch.empty(width + 1, columns, dtype=_DTYPE)
+    shape = (width + 1, columns) if networks is None else (networks, width + 1, columns)
+    stored = torch.empty(shape, dtype=_DTYPE)
     if units is not None:
-        stored[:-1] = units
-    stored[-1] = value
+        stored[..., :-1, :] = units
+    stored[..., -1, :] = value
     return stored
 
 
@@ -293,11 +297,10 @@ class _Backprop:
         ]
         # The transposed weights W^T (in, out) of every layer after the first, as views.
         self.weights_t = [block[:, :, :-1].transpose(1, 2) for block in self.blocks[1:]]
-        stored = [torch.empty(count, width + 1, n, dtype=_DTYPE) for width in layout.sizes[:-1]]
-        stored[0][:, :-1] = x.transpose(1, 2)
-        stored[0][:, -1] = 1.0
-        for hidden in stored[1:]:
-            hidden[:, -1] = 1.0 / scale
+        stored = [
+            _with_bias_row(d, n, 1.0, x.transpose(1, 2), networks=count),
+            *(_with_bias_row(width, n, 1.0 / scale, networks=count) for width in layout.sizes[1:-1]),
+        ]
         self.inputs = stored  # each layer's stored input, (S, in + 1, n)
         # Transposed views for the weight gradients; the network's input never changes, so
         # its transpose is made contiguous once (a plain product is faster than a transposed one).

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -34,6 +35,29 @@ class Broken:
     def propose(self, observation):
         raise RuntimeError("this strategy always fails")
 """
+
+
+TIMING = {"fit_seconds", "predict_seconds", "wall_seconds"}
+
+
+def assert_same_trials(first: Path, second: Path, names, *, predictions: bool = False) -> None:
+    """The named trials of two campaign folders have equal metrics apart from wall-clock
+    timings (and, with ``predictions``, bitwise equal prediction.npz arrays)."""
+    import numpy as np
+
+    for name in names:
+        a = json.loads((first / "trials" / name / "metrics.json").read_text())
+        b = json.loads((second / "trials" / name / "metrics.json").read_text())
+        assert {k: v for k, v in a.items() if k not in TIMING} == {
+            k: v for k, v in b.items() if k not in TIMING
+        }, name
+        if predictions:
+            with (
+                np.load(first / "trials" / name / "prediction.npz") as x,
+                np.load(second / "trials" / name / "prediction.npz") as y,
+            ):
+                for key in y.files:
+                    np.testing.assert_array_equal(x[key], y[key])
 
 
 @pytest.fixture()
@@ -143,13 +167,7 @@ def test_a_campaign_killed_with_sigkill_resumes_to_the_same_results(tmp_path):
     assert all(after[name] == stamp for name, stamp in before.items()), "a finished trial ran twice"
     clean = tmp_path / "clean"
     assert subprocess.run([*command, "--out", str(clean)], capture_output=True, timeout=600).returncode == 0
-    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
-    for name in after:
-        resumed = json.loads((trials_dir / name / "metrics.json").read_text())
-        reference = json.loads((clean / "trials" / name / "metrics.json").read_text())
-        assert {k: v for k, v in resumed.items() if k not in timing} == {
-            k: v for k, v in reference.items() if k not in timing
-        }, name
+    assert_same_trials(trials_dir.parent, clean, after)
 
 
 def _free_port() -> int:
@@ -224,15 +242,10 @@ def test_the_ray_backend_on_a_real_local_head_gives_the_local_backends_results(t
     assert "this strategy always fails" in failure["error"]
     local = run_campaign(trials, tmp_path / "local", workers=2, progress=False)
     assert sorted(local["finished"]) == sorted(on_ray["finished"])
-    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
     for name in on_ray["finished"]:
         files = sorted(p.name for p in (tmp_path / "ray" / "trials" / name).iterdir())
         assert files == sorted(p.name for p in (tmp_path / "local" / "trials" / name).iterdir())
-        remote = json.loads((tmp_path / "ray" / "trials" / name / "metrics.json").read_text())
-        here = json.loads((tmp_path / "local" / "trials" / name / "metrics.json").read_text())
-        assert {k: v for k, v in remote.items() if k not in timing} == {
-            k: v for k, v in here.items() if k not in timing
-        }, name
+    assert_same_trials(tmp_path / "ray", tmp_path / "local", on_ray["finished"])
     # A re-run on Ray skips what is done, whichever backend did it.
     again = run_campaign(trials, tmp_path / "local", backend="ray", ray_address=ray_head, progress=False)
     assert sorted(again["skipped"]) == sorted(local["finished"]) and not again["finished"]
@@ -454,7 +467,6 @@ label = "broken"
 
 
 def test_bnn_trials_in_lockstep_give_exactly_their_lone_results(tmp_path):
-    import numpy as np
 
     from rover_sim.campaign import _groups
 
@@ -465,26 +477,20 @@ def test_bnn_trials_in_lockstep_give_exactly_their_lone_results(tmp_path):
     assert [len(group) for group in _groups(trials, 8)] == [6]
     assert [len(group) for group in _groups(trials, 4)] == [3, 3]
     assert [len(group) for group in _groups(trials, 1)] == [1] * 6
-    together = run_campaign(trials, tmp_path / "together", workers=1, progress=False, lockstep=6)
-    alone = run_campaign(trials, tmp_path / "alone", workers=1, progress=False, lockstep=1)
+    # One torch thread per worker (the default), under which lockstep is bitwise exact.
+    workers = os.cpu_count() or 1
+    together = run_campaign(trials, tmp_path / "together", workers=workers, progress=False, lockstep=6)
+    alone = run_campaign(trials, tmp_path / "alone", workers=workers, progress=False, lockstep=1)
     # The failing trials (they fail before any fit) leave the others to go on without them.
     assert sorted(together["failed"]) == sorted(alone["failed"]) == ["parabola-bnn-broken-seed0",
                                                                      "parabola-bnn-broken-seed1"]  # fmt: skip
     assert sorted(together["finished"]) == sorted(alone["finished"]) and len(together["finished"]) == 4
-    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
+    assert_same_trials(tmp_path / "together", tmp_path / "alone", together["finished"], predictions=True)
     for name in together["finished"]:
-        joint = json.loads((tmp_path / "together" / "trials" / name / "metrics.json").read_text())
-        lone = json.loads((tmp_path / "alone" / "trials" / name / "metrics.json").read_text())
-        assert {k: v for k, v in joint.items() if k not in timing} == {
-            k: v for k, v in lone.items() if k not in timing
-        }, name
-        assert all(s is None or s > 0 for s in joint["fit_seconds"])
-        with (
-            np.load(tmp_path / "together" / "trials" / name / "prediction.npz") as a,
-            np.load(tmp_path / "alone" / "trials" / name / "prediction.npz") as b,
-        ):
-            for key in b.files:
-                np.testing.assert_array_equal(a[key], b[key])
+        fits = json.loads((tmp_path / "together" / "trials" / name / "metrics.json").read_text())[
+            "fit_seconds"
+        ]
+        assert all(s is None or s > 0 for s in fits)
     with pytest.raises(UserError, match="lockstep must be an integer >= 1"):
         run_campaign(trials, tmp_path / "bad", progress=False, lockstep=0)
 
@@ -497,13 +503,7 @@ def test_bnn_lockstep_groups_on_ray_give_the_local_results(tmp_path, ray_head):
     on_ray = run_campaign(
         trials, tmp_path / "ray", backend="ray", ray_address=ray_head, progress=False, lockstep=3
     )
-    local = run_campaign(trials, tmp_path / "local", workers=2, progress=False, lockstep=1)
+    local = run_campaign(trials, tmp_path / "local", workers=os.cpu_count() or 1, progress=False, lockstep=1)
     assert sorted(on_ray["finished"]) == sorted(local["finished"]) and len(local["finished"]) == 4
     assert sorted(on_ray["failed"]) == sorted(local["failed"]) and len(local["failed"]) == 2
-    timing = {"fit_seconds", "predict_seconds", "wall_seconds"}
-    for name in local["finished"]:
-        remote = json.loads((tmp_path / "ray" / "trials" / name / "metrics.json").read_text())
-        here = json.loads((tmp_path / "local" / "trials" / name / "metrics.json").read_text())
-        assert {k: v for k, v in remote.items() if k not in timing} == {
-            k: v for k, v in here.items() if k not in timing
-        }, name
+    assert_same_trials(tmp_path / "ray", tmp_path / "local", local["finished"], predictions=True)
