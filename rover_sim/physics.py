@@ -34,10 +34,13 @@ STEER_READY_RAD = 0.15
 #: Tilt below which a pose counts as good enough to recover to.
 GOOD_POSE_TILT_DEG = 30.0
 #: MuJoCo warnings that mean the simulation can no longer be trusted.
-_BAD_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQPOS,
+_BAD_WARNINGS = tuple(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+    )
 )
 
 
@@ -119,9 +122,13 @@ class PhysicsMover:
             terrain, rover=self.rover, gravity_m_s2=options.gravity_m_s2, timestep_s=options.timestep_s
         )
         model, data = self.scene.model, self.scene.data
-        self._wheel_qpos = np.array([model.jnt_qposadr[self._joint(f"wheel_{n}")] for n in WHEEL_NAMES])
-        self._left = np.array(["left" in n for n in WHEEL_NAMES])
-        self._steer_qpos = np.array([model.jnt_qposadr[self._joint(f"steer_{n}")] for n in STEER_NAMES])
+        # qpos addresses of the wheel spin joints (each side) and of the steering joints.
+        self._sides = tuple(
+            [int(model.jnt_qposadr[self._joint(f"wheel_{n}")]) for n in WHEEL_NAMES if side in n]
+            for side in ("left", "right")
+        )
+        self._steering = [(int(model.jnt_qposadr[self._joint(f"steer_{n}")]), n) for n in STEER_NAMES]
+        self._warning_numbers = data.warning.number  # a view: it sees MuJoCo's counts as they change
         self._wheel_xy = self.rover.wheel_positions_m()
         self._steps = max(1, int(round(options.control_period_s / model.opt.timestep)))
         self._period_s = self._steps * model.opt.timestep
@@ -180,13 +187,15 @@ class PhysicsMover:
         options = self.options
         model, data = self.scene.model, self.scene.data
         target = np.asarray(target_xy_m, dtype=np.float64)
+        target_x, target_y = float(target[0]), float(target[1])
         start_wall = time.perf_counter()
         start_time = data.time
         x, y, yaw, tilt = self._pose()
-        straight = math.hypot(target[0] - x, target[1] - y)
+        straight = math.hypot(target_x - x, target_y - y)
         budget_s = options.leg_time_base_s + options.leg_time_per_m_s * straight
-        position = data.qpos[0:3].copy()
-        wheels = data.qpos[self._wheel_qpos].copy()
+        # The loop reads the state once per control period as Python floats: at 20 Hz a
+        # handful of small numpy calls would cost as much as the physics steps between them.
+        qpos = data.qpos.tolist()
         path_m = wheel_m = energy_j = 0.0
         power = self._wheel_power()
         best, best_time = straight, data.time
@@ -194,50 +203,42 @@ class PhysicsMover:
         reached = False
         warnings = self._warning_count()
         leg_max_tilt = tilt
+        radius = self.rover.wheel_radius_m
 
         while True:
-            command = drive_command(x, y, yaw, target[0], target[1], options.controller)
+            command = drive_command(x, y, yaw, target_x, target_y, options.controller)
             if command.arrived:
                 reached = True
                 break
-            angles, speeds = wheel_commands(
-                command, self._wheel_xy, STEER_NAMES, wheel_radius_m=self.rover.wheel_radius_m
-            )
-            steer_error = np.abs(data.qpos[self._steer_qpos] - [angles[n] for n in STEER_NAMES])
+            angles, speeds = wheel_commands(command, self._wheel_xy, STEER_NAMES, wheel_radius_m=radius)
             # Wheels wait while the corners swing round, so they never drive sideways.
-            drive = 0.0 if np.max(steer_error) > STEER_READY_RAD else 1.0
-            data.ctrl[: len(WHEEL_NAMES)] = [drive * speeds[n] for n in WHEEL_NAMES]
-            data.ctrl[len(WHEEL_NAMES) :] = [angles[n] for n in STEER_NAMES]
+            ready = all(abs(qpos[i] - angles[n]) <= STEER_READY_RAD for i, n in self._steering)
+            data.ctrl[:] = [speeds[n] if ready else 0.0 for n in WHEEL_NAMES] + [
+                angles[n] for n in STEER_NAMES
+            ]
             mujoco.mj_step(model, data, nstep=self._steps)
             for observer in self.observers:
                 observer.on_physics_step(self.scene, target)
-            if (
-                not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)))
-                or self._warning_count() > warnings
-            ):
+            previous, qpos = qpos, data.qpos.tolist()
+            # A sum is finite only if every term is (a sum that overflows is unstable too).
+            if not math.isfinite(sum(qpos) + sum(data.qvel.tolist())) or self._warning_count() > warnings:
                 fault = "unstable"
                 break
             # Telemetry at the control rate: chassis path, wheel odometry, motor energy.
-            new_position = data.qpos[0:3].copy()
-            path_m += float(np.linalg.norm(new_position - position))
-            position = new_position
-            new_wheels = data.qpos[self._wheel_qpos].copy()
-            turned = new_wheels - wheels
-            wheels = new_wheels
-            wheel_m += (
-                abs(0.5 * (turned[self._left].mean() + turned[~self._left].mean()))
-                * self.rover.wheel_radius_m
-            )
+            path_m += math.dist(qpos[0:3], previous[0:3])
+            left, right = (sum([qpos[i] - previous[i] for i in side]) / len(side) for side in self._sides)
+            wheel_m += abs(0.5 * (left + right)) * radius
             new_power = self._wheel_power()
             energy_j += 0.5 * (power + new_power) * self._period_s
             power = new_power
-            x, y, yaw, tilt = self._pose()
+            x, y = qpos[0], qpos[1]
+            yaw, tilt = _yaw_and_tilt(qpos[3:7])
             leg_max_tilt = max(leg_max_tilt, tilt)
             if tilt > options.tip_over_deg:
                 fault = "tip_over"
                 break
             if tilt < GOOD_POSE_TILT_DEG:
-                self._good = (data.qpos[:2].copy(), yaw)
+                self._good = (np.array([x, y]), yaw)
             if command.distance_m < best - options.stuck_progress_m:
                 best, best_time = command.distance_m, data.time
             if data.time - best_time > options.stuck_window_s:
@@ -274,11 +275,12 @@ class PhysicsMover:
         Braking counts as zero: the rover is assumed not to regenerate.
         """
         data = self.scene.data
-        power = data.actuator_force * data.actuator_velocity
-        return float(np.sum(np.maximum(power, 0.0)))
+        power = (data.actuator_force * data.actuator_velocity).tolist()
+        return sum([p if p > 0.0 else 0.0 for p in power])
 
     def _warning_count(self) -> int:
-        return int(sum(self.scene.data.warning[w].number for w in _BAD_WARNINGS))
+        counts = self._warning_numbers.tolist()
+        return sum([counts[w] for w in _BAD_WARNINGS])
 
 
 def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) -> dict[str, Any]:
