@@ -61,7 +61,7 @@ __all__ = ["DEFAULT_LOCKSTEP", "Trial", "load_campaign", "select", "run_campaign
 #: Keys of the campaign file and of each ``[[strategies]]`` entry.
 TOP_KEYS = {
     "name", "terrains", "models", "seeds", "strategies", "mode", "samples", "noise_variance",
-    "seed_samples", "render", "model_options", "terrain_options", "speed_limit_m_s", "world_scale",
+    "seed_samples", "render", "model_options", "terrain_options", "speed_limit_m_s", "timestep_s", "world_scale",
 }  # fmt: skip
 STRATEGY_KEYS = {"name", "horizon", "stride", "options", "label"}
 TERRAIN_KEYS = {"name", "label", "noise_variance", "options"}
@@ -179,7 +179,8 @@ def load_campaign(path: str | Path) -> list[Trial]:
         raise UserError(f"{path}: unknown mode {mode!r}; expected one of {', '.join(MODES)}")
     shared: dict[str, Any] = {"mode": mode}
     for key, kind in (("samples", int), ("noise_variance", (int, float)), ("seed_samples", int),
-                      ("render", bool), ("speed_limit_m_s", (int, float)), ("world_scale", (int, float))):  # fmt: skip
+                      ("render", bool), ("speed_limit_m_s", (int, float)), ("timestep_s", (int, float)),
+                      ("world_scale", (int, float))):  # fmt: skip
         if key in document:
             value = document[key]
             if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):

@@ -97,6 +97,12 @@ def _add_run_options(parser: argparse.ArgumentParser, *, single: bool = True) ->
     physics.add_argument("--speed-limit", type=float, metavar="M/S", help="rover top speed (default 0.2 m/s)")
     physics.add_argument("--gravity", type=float, metavar="M/S2", help="gravity (default: the terrain's)")
     physics.add_argument(
+        "--timestep",
+        type=float,
+        metavar="S",
+        help="physics step in seconds (default 0.005; larger is faster, with more wheel slip and energy)",
+    )
+    physics.add_argument(
         "--world-scale",
         type=float,
         metavar="S",
@@ -155,6 +161,7 @@ def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
         science=args.science,
         speed_limit_m_s=args.speed_limit,
         gravity_m_s2=args.gravity,
+        timestep_s=args.timestep,
         world_scale=args.world_scale,
         render=not args.no_render,
         frame_rate_hz=args.frame_rate,

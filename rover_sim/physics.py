@@ -58,7 +58,10 @@ class PhysicsOptions:
         stuck_progress_m: progress that resets the stuck clock.
         leg_time_base_s, leg_time_per_m_s: simulated budget of a leg: base + per metre of
             straight-line distance (default: a quarter of the speed limit, plus a minute).
-        leg_wall_s: wall-clock budget of a leg, whatever the simulated time.
+        leg_wall_s, leg_wall_per_simulated_s: wall-clock budget of a leg, a guard against a
+            simulation that crawls: base + this fraction of the leg's simulated budget (so
+            a long leg on a slow or busy machine still ends on its simulated budget, and a
+            run's outcome does not depend on the machine: 10 % asks for at least 10x real time).
         tip_over_deg: tilt (angle between chassis up and world up) that ends a leg.
         timestep_s: physics step.
         gravity_m_s2: gravity; default the terrain's.
@@ -73,6 +76,7 @@ class PhysicsOptions:
     leg_time_base_s: float = 60.0
     leg_time_per_m_s: float = 20.0
     leg_wall_s: float = 120.0
+    leg_wall_per_simulated_s: float = 0.1
     tip_over_deg: float = 60.0
     timestep_s: float = DEFAULT_TIMESTEP_S
     gravity_m_s2: float | None = None
@@ -193,6 +197,7 @@ class PhysicsMover:
         x, y, yaw, tilt = self._pose()
         straight = math.hypot(target_x - x, target_y - y)
         budget_s = options.leg_time_base_s + options.leg_time_per_m_s * straight
+        wall_budget_s = options.leg_wall_s + options.leg_wall_per_simulated_s * budget_s
         # The loop reads the state once per control period as Python floats: at 20 Hz a
         # handful of small numpy calls would cost as much as the physics steps between them.
         qpos = data.qpos.tolist()
@@ -244,7 +249,7 @@ class PhysicsMover:
             if data.time - best_time > options.stuck_window_s:
                 fault = "stuck"
                 break
-            if data.time - start_time > budget_s or time.perf_counter() - start_wall > options.leg_wall_s:
+            if data.time - start_time > budget_s or time.perf_counter() - start_wall > wall_budget_s:
                 fault = "timeout"
                 break
 

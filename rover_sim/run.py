@@ -53,6 +53,7 @@ class RunConfig:
     science: str | None = None
     speed_limit_m_s: float | None = None
     gravity_m_s2: float | None = None
+    timestep_s: float | None = None
     world_scale: float | None = None
     render: bool = True
     frame_rate_hz: float = 0.5
@@ -78,12 +79,26 @@ class RunConfig:
         for name, value in (("speed limit", self.speed_limit_m_s), ("gravity", self.gravity_m_s2)):
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise UserError(f"{name} must be a positive number, got {value!r}")
+        if self.timestep_s is not None:
+            self._check_timestep()
         if self.world_scale is not None and not (
             math.isfinite(self.world_scale) and 0 < self.world_scale <= 1
         ):
             raise UserError(f"world scale must be in (0, 1], got {self.world_scale!r}")
-        if self.mode != "physics" and (self.speed_limit_m_s or self.gravity_m_s2):
-            raise UserError("--speed-limit and --gravity apply to --mode physics only")
+        if self.mode != "physics" and (self.speed_limit_m_s or self.gravity_m_s2 or self.timestep_s):
+            raise UserError("--speed-limit, --gravity and --timestep apply to --mode physics only")
+
+    def _check_timestep(self) -> None:
+        from rover_sim.scene import DEFAULT_TIMESTEP_S, MAX_TIMESTEP_S
+
+        value = self.timestep_s
+        if isinstance(value, bool) or not (
+            isinstance(value, (int, float)) and math.isfinite(value) and 0 < value <= MAX_TIMESTEP_S
+        ):
+            raise UserError(
+                f"physics timestep must be in (0, {MAX_TIMESTEP_S:g}] s (default {DEFAULT_TIMESTEP_S:g}), "
+                f"got {value!r}"
+            )
 
 
 def load_terrain(config: RunConfig) -> Terrain:
@@ -182,12 +197,20 @@ def metrics_document(
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
         document["gravity_m_s2"] = mover_gravity(config, terrain)
+        document["timestep_s"] = mover_timestep(config)
     return document
 
 
 def mover_gravity(config: RunConfig, terrain: Terrain) -> float:
     """Gravity the physics ran with, m/s^2."""
     return terrain.gravity_m_s2 if config.gravity_m_s2 is None else float(config.gravity_m_s2)
+
+
+def mover_timestep(config: RunConfig) -> float:
+    """Physics step the run used, s."""
+    from rover_sim.scene import DEFAULT_TIMESTEP_S
+
+    return DEFAULT_TIMESTEP_S if config.timestep_s is None else float(config.timestep_s)
 
 
 def write_json_atomic(path: Path, document: dict[str, Any]) -> None:
@@ -396,7 +419,11 @@ def execute(
         controller = ControllerParams(
             **({} if config.speed_limit_m_s is None else {"speed_limit_m_s": config.speed_limit_m_s})
         )
-        options = PhysicsOptions(controller=controller, gravity_m_s2=config.gravity_m_s2)
+        options = PhysicsOptions(
+            controller=controller,
+            gravity_m_s2=config.gravity_m_s2,
+            timestep_s=mover_timestep(config),
+        )
         mover = PhysicsMover(options=options, observers=observers)
     try:
         result = run_episode(

@@ -20,9 +20,14 @@ from rover_sim.rover import SOJOURNER, RoverSpec, add_rover
 from terrains.base import Terrain
 from terrains.mesh import science_colours
 
-__all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S"]
+__all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S", "MAX_TIMESTEP_S"]
 
+#: Physics step (s). Doubling it moves a run's stops by millimetres but changes its wheel
+#: slip and motor energy by several per cent (`scripts/bench_physics.py` measures this).
 DEFAULT_TIMESTEP_S = 0.005
+#: Largest step accepted: the contacts' default time constant (20 ms) needs at least two
+#: steps per time constant to stay a soft spring-damper rather than a clamped one.
+MAX_TIMESTEP_S = 0.01
 #: Solid depth below the lowest terrain point, so nothing falls through thin regions.
 HFIELD_BASE_M = 1.0
 #: Height range given to a flat heightfield (MuJoCo needs a positive size_z).

@@ -2,7 +2,8 @@
 """Physics benchmark: real-time factor of the default rover, and how many waypoints it reaches.
 
 Also the real-time factor with rendering on (the run's default frame rate, both cameras, video
-encoding included) and the rendering frame rate.
+encoding included) and the rendering frame rate, and what the physics step trades: the same
+legs at several steps, with their speed, slip, energy and stops against the smallest step.
 
 The real-time factor is simulated seconds per wall second while the rover drives a
 science-blind snake over the parabola, one core, no rendering, no model fitting (so only
@@ -28,17 +29,29 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 
-def realtime_factor(legs: int, *, render: bool = False) -> dict:
-    import tempfile
-
-    from rover_sim.physics import PhysicsMover
+def _snake(legs: int, *, timestep_s: float | None = None, observers: list | None = None) -> tuple:
+    """Drive ``legs`` legs of the parabola's science-blind snake; (mover, moves, simulated s, wall s)."""
+    from rover_sim.physics import PhysicsMover, PhysicsOptions
     from rover_sim.registry import make_terrain
-    from rover_sim.run import RunConfig, RunFilm
     from strategies.science_blind import snake_path
 
     terrain = make_terrain("parabola")
     lookup = {(int(r), int(c)): i for i, (r, c) in enumerate(terrain.grid_cells)}
     order = [lookup[cell] for cell in snake_path(*terrain.grid_shape)][:: terrain.science_blind_stride]
+    options = PhysicsOptions() if timestep_s is None else PhysicsOptions(timestep_s=timestep_s)
+    mover = PhysicsMover(options=options, observers=observers or [])
+    mover.reset(terrain, terrain.grid_xy_m[order[0]])
+    start_sim = mover.scene.data.time
+    start = time.perf_counter()
+    moves = [mover.move(terrain.grid_xy_m[cell]) for cell in order[1 : legs + 1]]
+    return mover, moves, mover.scene.data.time - start_sim, time.perf_counter() - start
+
+
+def realtime_factor(legs: int, *, render: bool = False) -> dict:
+    import tempfile
+
+    from rover_sim.run import RunConfig, RunFilm
+
     frames = None
     observers = []
     if render:
@@ -49,17 +62,11 @@ def realtime_factor(legs: int, *, render: bool = False) -> dict:
             video_dir=tempfile.mkdtemp(), fps=RunConfig().frame_rate_hz, **RunFilm.RENDER_OPTIONS
         )
         observers.append(frames)
-    mover = PhysicsMover(observers=observers)
-    mover.reset(terrain, terrain.grid_xy_m[order[0]])
-    start_sim = mover.scene.data.time
     start = time.perf_counter()
-    reached = 0
-    for cell in order[1 : legs + 1]:
-        reached += mover.move(terrain.grid_xy_m[cell]).reached
+    _, moves, simulated, _ = _snake(legs, observers=observers)
     if frames is not None:
         frames.close()
     wall = time.perf_counter() - start
-    simulated = mover.scene.data.time - start_sim
     row = {
         "name": "physics, parabola snake, "
         + ("rendering at the default frame rate" if render else "no rendering"),
@@ -67,13 +74,49 @@ def realtime_factor(legs: int, *, render: bool = False) -> dict:
         "simulated_s": simulated,
         "wall_s": wall,
         "realtime_factor": simulated / wall,
-        "reached": reached / legs,
+        "reached": sum(move.reached for move in moves) / legs,
     }
     if frames is not None:
         rendered = sum(frames.frames_rendered.values())
         row["frames"] = rendered
         row["render_fps"] = rendered / max(frames.render_seconds, 1e-9)
     return row
+
+
+def timestep_study(legs: int, steps: list[float]) -> list[dict]:
+    """The same snake at each physics step: speed against fidelity.
+
+    Each step's stops, path length, wheel slip and motor energy are compared with those at
+    the smallest step, leg by leg.
+    """
+    runs = {}
+    for step in sorted(steps):
+        _, moves, simulated, wall = _snake(legs, timestep_s=step)
+        runs[step] = (moves, simulated / wall)
+    finest = runs[min(steps)][0]
+    rows = []
+    for step, (moves, factor) in runs.items():
+        stops = np.array([np.linalg.norm(m.xy_m - f.xy_m) for m, f in zip(moves, finest, strict=True)])
+        path = sum(m.info["distance_m"] for m in moves)
+        wheel = sum(m.info["wheel_distance_m"] for m in moves)
+        energy = sum(m.info["energy_j"] for m in moves)
+        finest_path = sum(f.info["distance_m"] for f in finest)
+        finest_energy = sum(f.info["energy_j"] for f in finest)
+        rows.append({
+            "name": f"physics step {step * 1e3:g} ms, parabola snake",
+            "timestep_s": step,
+            "legs": legs,
+            "realtime_factor": factor,
+            "reached": sum(m.reached for m in moves) / legs,
+            "slip": 1.0 - path / wheel,
+            "energy_j": energy,
+            "path_m": path,
+            "stop_shift_median_m": float(np.median(stops)),
+            "stop_shift_max_m": float(stops.max()),
+            "path_change": path / finest_path - 1.0,
+            "energy_change": energy / finest_energy - 1.0,
+        })  # fmt: skip
+    return rows
 
 
 def reach_rate(terrain: str, samples: int | None, world_scale: float | None) -> dict:
@@ -109,10 +152,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--world-scale", type=float, help="world scale for the lunar terrains")
     parser.add_argument("--smoke", action="store_true", help="3 legs and 12-sample runs on the parabola")
     parser.add_argument("--no-render", action="store_true", help="skip the rendering benchmark")
+    parser.add_argument(
+        "--timesteps",
+        default="0.0025,0.005,0.01",
+        help="physics steps (s) compared on the same snake, the smallest as reference ('' to skip)",
+    )
     parser.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     args = parser.parse_args(argv)
     if args.smoke:
         args.legs, args.samples, args.terrains = 3, 12, "parabola"
+    try:
+        steps = [float(text) for text in args.timesteps.split(",") if text.strip()]
+    except ValueError:
+        parser.error(f"--timesteps takes seconds separated by commas, got {args.timesteps!r}")
+    if any(not (0 < step <= 0.01) for step in steps):
+        parser.error(f"--timesteps must each be in (0, 0.01] s, got {args.timesteps!r}")
 
     import torch
 
@@ -138,6 +192,16 @@ def main(argv: list[str] | None = None) -> int:
             )
         else:
             print(f"rendering skipped: {reason}", flush=True)
+    if len(steps) > 1:
+        for row in timestep_study(max(1, args.legs // 3), steps):
+            rows.append(row)
+            print(
+                f"{row['name']}: {row['realtime_factor']:.0f}x real time, slip {100 * row['slip']:.2f} %, "
+                f"energy {100 * row['energy_change']:+.1f} %, path {100 * row['path_change']:+.2f} %, "
+                f"stops moved {100 * row['stop_shift_median_m']:.1f} cm median "
+                f"({100 * row['stop_shift_max_m']:.1f} cm max) against {1e3 * min(steps):g} ms",
+                flush=True,
+            )
     for terrain in [t for t in args.terrains.split(",") if t]:
         scale = args.world_scale if terrain.startswith("lunar") else None
         row = reach_rate(terrain, args.samples, scale)

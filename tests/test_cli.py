@@ -57,6 +57,7 @@ def test_run_writes_metrics(tmp_path):
     assert len(document["samples"]) == 15
     assert "grid distance" in result.stdout and "physical distance" in result.stdout
     assert document["mode"] == "physics" and len(document["physical_distance_m"]) == 15
+    assert document["timestep_s"] == 0.005
 
 
 def test_grid_mode_still_replicates_the_paper(tmp_path):
@@ -135,6 +136,9 @@ BAD_INPUT = [
     (["--frame-rate", "0"], ["frame rate", "0"]),
     (["--world-scale", "3"], ["world scale", "3"]),
     (["--mode", "grid", "--gravity", "3.7"], ["physics only"]),
+    (["--timestep", "0.05"], ["timestep", "0.05", "0.01"]),
+    (["--timestep", "0"], ["timestep", "got 0"]),
+    (["--mode", "grid", "--timestep", "0.002"], ["physics only"]),
     (["--strategy", "snake", "--horizon", "nn"], ["no option 'horizon'"]),
     (["--terrain-option", "grid_size=2"], ["grid_size", "at least 3"]),
     (["--terrain-option", "colour=red"], ["no option 'colour'", "grid_size"]),

@@ -201,7 +201,8 @@ TOML_VALUES = st.recursive(
 
 @FUZZ
 @given(key=st.sampled_from(["samples", "seeds", "terrains", "models", "mode", "noise_variance", "seed_samples",
-                            "render", "speed_limit_m_s", "world_scale", "model_options", "terrain_options",
+                            "render", "speed_limit_m_s", "timestep_s", "world_scale", "model_options",
+                            "terrain_options",
                             "strategies", "colour"]),
        value=TOML_VALUES)  # fmt: skip
 def test_wrong_types_and_absurd_numbers_in_a_campaign_are_user_errors(tmp_path_factory, key, value):
@@ -245,6 +246,7 @@ def _to_toml(document: dict) -> str:
         ("seed_samples = 0", "seed"),
         ("world_scale = 0.0", "world scale"),
         ("speed_limit_m_s = -2.0", "speed"),
+        ("timestep_s = 0.5", "timestep"),
         ("seeds = [0, 1.5]", "seeds"),
         ("models = ['gpp']", "gpp"),
     ],

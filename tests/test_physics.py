@@ -102,6 +102,22 @@ def test_on_flat_ground_the_rover_reaches_a_point_10_m_away():
     assert move.info["energy_j"] > 0 and move.info["drive_time_s"] >= 10.0 / 0.2
 
 
+def test_the_physics_step_is_configurable_and_a_leg_barely_depends_on_it():
+    from rover_sim.physics import PhysicsOptions
+
+    legs = {}
+    for step in (0.0025, 0.005, 0.01):
+        mover = PhysicsMover(options=PhysicsOptions(timestep_s=step))
+        mover.reset(plane_terrain(), np.array([-5.0, -2.0]))
+        assert mover.scene.model.opt.timestep == step
+        assert mover._period_s == pytest.approx(mover.options.control_period_s)  # same control rate
+        legs[step] = mover.move(np.array([3.0, 4.0]))
+    for step, move in legs.items():
+        assert move.reached, step
+        assert np.linalg.norm(move.xy_m - legs[0.0025].xy_m) < 0.02, step
+        assert move.info["distance_m"] == pytest.approx(legs[0.0025].info["distance_m"], rel=0.01), step
+
+
 def test_the_rover_climbs_a_15_degree_slope():
     _, move = _leg(plane_terrain(slope_deg=15.0), (-6.0, 0.0), (6.0, 0.0))
     assert move.reached
@@ -307,9 +323,20 @@ def test_a_leg_over_its_wall_clock_budget_is_a_timeout():
 
     from rover_sim.physics import PhysicsOptions
 
-    mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3))
+    mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3, leg_wall_per_simulated_s=0.0))
     mover.reset(plane_terrain(), np.zeros(2))
     started = time.perf_counter()
     move = mover.move(np.array([15.0, 0.0]))  # far more than 0.3 s of wall time to drive
     assert move.info["fault"] == "timeout" and not move.reached
     assert time.perf_counter() - started < 0.3 + mover.options.settle_max_s + 2.0
+
+
+def test_the_wall_clock_budget_grows_with_the_legs_simulated_budget():
+    from rover_sim.physics import PhysicsOptions
+
+    # A 15 m leg has 60 + 20 * 15 = 360 s of simulated budget, so 0.3 s + 10 % of it (36 s)
+    # of wall time: enough to drive it on any machine.
+    mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3, leg_wall_per_simulated_s=0.1))
+    mover.reset(plane_terrain(), np.zeros(2))
+    move = mover.move(np.array([15.0, 0.0]))
+    assert move.reached and move.info["fault"] is None
