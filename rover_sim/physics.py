@@ -94,7 +94,7 @@ class PhysicsObserver(Protocol):
     def on_physics_step(self, scene: Scene, target_xy_m: np.ndarray) -> None: ...
 
 
-def _yaw_and_tilt(quaternion: np.ndarray) -> tuple[float, float]:
+def _yaw_and_tilt(quaternion: Sequence[float]) -> tuple[float, float]:
     w, x, y, z = quaternion
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     cos_tilt = max(-1.0, min(1.0, 1 - 2 * (x * x + y * y)))
