@@ -141,7 +141,8 @@ class PhysicsMover:
         observers, self.observers = self.observers, ()  # the initial drop onto the ground is not shown
         self._settle(2.0)
         self.observers = observers
-        self._good = (data.qpos[:2].copy(), self._pose()[2])
+        x, y, yaw, _ = self._pose()
+        self._good = (x, y, yaw)  # the last pose to recover to: x, y (m) and heading
         for observer in self.observers:
             observer.on_physics_reset(self.scene)
 
@@ -243,7 +244,7 @@ class PhysicsMover:
                 fault = "tip_over"
                 break
             if tilt < GOOD_POSE_TILT_DEG:
-                self._good = (np.array([x, y]), yaw)
+                self._good = (x, y, yaw)
             if command.distance_m < best - options.stuck_progress_m:
                 best, best_time = command.distance_m, data.time
             if data.time - best_time > options.stuck_window_s:
@@ -254,8 +255,8 @@ class PhysicsMover:
                 break
 
         if fault in ("tip_over", "unstable"):
-            xy, good_yaw = self._good
-            self._place(xy, good_yaw)
+            good_x, good_y, good_yaw = self._good
+            self._place(np.array([good_x, good_y]), good_yaw)
         self._settle(options.settle_max_s)
         drive_time = data.time - start_time
         x, y, yaw, tilt = self._pose()
