@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 
 def _snake(legs: int, *, timestep_s: float | None = None, observers: list | None = None) -> tuple:
-    """Drive ``legs`` legs of the parabola's science-blind snake; (mover, moves, simulated s, wall s)."""
+    """Drive ``legs`` legs of the parabola's science-blind snake; (moves, simulated s, wall s)."""
     from rover_sim.physics import PhysicsMover, PhysicsOptions
     from rover_sim.registry import make_terrain
     from strategies.science_blind import snake_path
@@ -44,7 +44,7 @@ def _snake(legs: int, *, timestep_s: float | None = None, observers: list | None
     start_sim = mover.scene.data.time
     start = time.perf_counter()
     moves = [mover.move(terrain.grid_xy_m[cell]) for cell in order[1 : legs + 1]]
-    return mover, moves, mover.scene.data.time - start_sim, time.perf_counter() - start
+    return moves, mover.scene.data.time - start_sim, time.perf_counter() - start
 
 
 def realtime_factor(legs: int, *, render: bool = False) -> dict:
@@ -63,7 +63,7 @@ def realtime_factor(legs: int, *, render: bool = False) -> dict:
         )
         observers.append(frames)
     start = time.perf_counter()
-    _, moves, simulated, _ = _snake(legs, observers=observers)
+    moves, simulated, _ = _snake(legs, observers=observers)
     if frames is not None:
         frames.close()
     wall = time.perf_counter() - start
@@ -91,17 +91,17 @@ def timestep_study(legs: int, steps: list[float]) -> list[dict]:
     """
     runs = {}
     for step in sorted(steps):
-        _, moves, simulated, wall = _snake(legs, timestep_s=step)
+        moves, simulated, wall = _snake(legs, timestep_s=step)
         runs[step] = (moves, simulated / wall)
     finest = runs[min(steps)][0]
+    finest_path = sum(f.info["distance_m"] for f in finest)
+    finest_energy = sum(f.info["energy_j"] for f in finest)
     rows = []
     for step, (moves, factor) in runs.items():
         stops = np.array([np.linalg.norm(m.xy_m - f.xy_m) for m, f in zip(moves, finest, strict=True)])
         path = sum(m.info["distance_m"] for m in moves)
         wheel = sum(m.info["wheel_distance_m"] for m in moves)
         energy = sum(m.info["energy_j"] for m in moves)
-        finest_path = sum(f.info["distance_m"] for f in finest)
-        finest_energy = sum(f.info["energy_j"] for f in finest)
         rows.append({
             "name": f"physics step {step * 1e3:g} ms, parabola snake",
             "timestep_s": step,
@@ -165,8 +165,10 @@ def main(argv: list[str] | None = None) -> int:
         steps = [float(text) for text in args.timesteps.split(",") if text.strip()]
     except ValueError:
         parser.error(f"--timesteps takes seconds separated by commas, got {args.timesteps!r}")
-    if any(not (0 < step <= 0.01) for step in steps):
-        parser.error(f"--timesteps must each be in (0, 0.01] s, got {args.timesteps!r}")
+    from rover_sim.scene import MAX_TIMESTEP_S
+
+    if any(not (0 < step <= MAX_TIMESTEP_S) for step in steps):
+        parser.error(f"--timesteps must each be in (0, {MAX_TIMESTEP_S:g}] s, got {args.timesteps!r}")
 
     import torch
 
