@@ -1,0 +1,122 @@
+"""The same command with the same seed gives the same ``metrics.json``, timings aside.
+
+The records in ``tests/data/same_results/`` were made by the code before ``rover_sim`` was
+split into layers (commit abc1992), with the commands below. A change that means to alter
+results rerecords them on purpose and says so in its commit::
+
+    python tests/test_same_results.py --record
+
+Discrete results (cells, reached flags, faults, counts) must match exactly; floats within
+a relative 1e-9, so that a rebuilt BLAS or a CPU with other vector units may differ in the
+last bits without failing, while any change of behaviour does.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+RECORDS = Path(__file__).resolve().parent / "data" / "same_results"
+
+#: name -> the ``rover-sim run`` arguments (besides --out); grid and physics, GP and BNN.
+CASES: dict[str, list[str]] = {
+    "grid-gp-active-parabola": [
+        "--mode", "grid", "--terrain", "parabola", "--model", "gp", "--strategy", "active",
+        "--horizon", "nn", "--samples", "20", "--seed", "1",
+    ],
+    "grid-bnn-snake-townsend": [
+        "--mode", "grid", "--terrain", "townsend", "--model", "bnn", "--strategy", "snake",
+        "--model-option", "iterations=200", "--model-option", "mc_samples=50",
+        "--samples", "16", "--seed", "2", "--noise", "0.01",
+    ],
+    "physics-gp-active-parabola": [
+        "--terrain", "parabola", "--model", "gp", "--strategy", "active", "--horizon", "local",
+        "--samples", "13", "--seed", "0",
+    ],
+    "physics-bnn-spiral-townsend": [
+        "--terrain", "townsend", "--model", "bnn", "--strategy", "spiral",
+        "--model-option", "iterations=150", "--model-option", "mc_samples=50",
+        "--samples", "12", "--seed", "3",
+    ],
+    "physics-gp-active-lunar": [
+        "--terrain", "lunar-3km", "--world-scale", "0.01", "--model", "gp", "--strategy", "active",
+        "--horizon", "global", "--samples", "14", "--seed", "4",
+    ],
+}  # fmt: skip
+
+#: Keys that measure the machine, not the run.
+TIMING_KEYS = {"wall_seconds", "fit_seconds", "predict_seconds", "wall_s", "rover_sim_version"}
+
+
+def _run(name: str, out: Path) -> dict:
+    from rover_sim.cli import main
+
+    status = main(["run", *CASES[name], "--no-render", "--quiet", "--out", str(out)])
+    assert status == 0, f"{name}: exit status {status}"
+    return _without_timings(json.loads((out / "metrics.json").read_text()))
+
+
+def _without_timings(value):  # type: ignore[no-untyped-def]
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k not in TIMING_KEYS}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def _differences(expected, actual, where: str = "") -> list[str]:  # type: ignore[no-untyped-def]
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        found = (
+            [f"{where}: keys {sorted(set(expected) ^ set(actual))} differ"]
+            if set(expected) != set(actual)
+            else []
+        )
+        for key in sorted(set(expected) & set(actual)):
+            found += _differences(expected[key], actual[key], f"{where}.{key}")
+        return found
+    if isinstance(expected, list) and isinstance(actual, list):
+        if len(expected) != len(actual):
+            return [f"{where}: length {len(expected)} -> {len(actual)}"]
+        return [
+            d
+            for i, (e, a) in enumerate(zip(expected, actual, strict=True))
+            for d in _differences(e, a, f"{where}[{i}]")
+        ]
+    floats = isinstance(expected, float) and isinstance(actual, (int, float)) and not isinstance(actual, bool)
+    if floats and math.isclose(expected, actual, rel_tol=1e-9, abs_tol=1e-12):
+        return []
+    return (
+        []
+        if expected == actual and type(expected) is type(actual)
+        else [f"{where}: {expected!r} -> {actual!r}"]
+    )
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_a_run_gives_the_recorded_metrics(name, tmp_path):
+    expected = json.loads((RECORDS / f"{name}.json").read_text())
+    differences = _differences(expected, _run(name, tmp_path / name))
+    assert not differences, f"{name}: {len(differences)} differences, first: {differences[:5]}"
+
+
+def test_the_comparison_sees_a_change():
+    record = {"samples": [{"cell": 3, "xy": [1.0, 2.0]}], "rms": [None, 0.5]}
+    assert not _differences(record, json.loads(json.dumps(record)))
+    assert _differences(record, {"samples": [{"cell": 4, "xy": [1.0, 2.0]}], "rms": [None, 0.5]})
+    assert _differences(record, {"samples": [{"cell": 3, "xy": [1.0, 2.0 + 1e-6]}], "rms": [None, 0.5]})
+    assert _differences(record, {"samples": [{"cell": 3, "xy": [1.0, 2.0]}], "rms": [0.5, 0.5]})
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
+    import tempfile
+
+    RECORDS.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as folder:
+        for case in CASES:
+            document = _run(case, Path(folder) / case)
+            (RECORDS / f"{case}.json").write_text(json.dumps(document, indent=1) + "\n")
+            print(f"recorded {case}")
