@@ -49,7 +49,7 @@ the same unit-major products, with the first layer computed once.
 Several networks side by side. `BNNModel.fit_together` trains S networks of one layout
 and schedule, each on its own data of one size, in one loop of batched products (one
 matrix per network in each), so the per-kernel overhead is paid once for all of them;
-campaigns use it for their trials in lockstep (`rover_sim.lockstep`). Each network's
+campaigns use it for their trials in lockstep (`rover_sim.episode.lockstep`). Each network's
 numbers are exactly those of its own `fit` (see `_Backprop`); a lone `fit` is the same
 loop with S = 1.
 """

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import math
 import sys
 import time
 from collections.abc import Sequence
@@ -17,159 +16,24 @@ __all__ = ["main"]
 DEMO_SAMPLES = 60
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
-    return value
-
-
-def _variance(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a variance >= 0, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"expected a finite variance >= 0, got {text!r}")
-    return value
-
-
 def _add_run_options(parser: argparse.ArgumentParser, *, single: bool = True) -> None:
-    world = parser.add_argument_group("world")
-    world.add_argument(
-        "--terrain", default="parabola", help="terrain name (see `rover-sim list`); default parabola"
-    )
-    world.add_argument(
-        "--dem", metavar="PATH", help="GeoTIFF elevation raster to drive on (replaces --terrain)"
-    )
-    world.add_argument(
-        "--science", metavar="PATH", help="GeoTIFF science raster (default: elevation is the field)"
-    )
-    world.add_argument("--dem-scale", type=float, help="metres per stored DEM unit (e.g. 0.5)")
-    world.add_argument("--dem-nodata", type=float, help="DEM nodata value (e.g. 32767)")
-    world.add_argument("--science-scale", type=float, help="scale applied to stored science values")
-    world.add_argument("--science-nodata", type=float, help="science nodata value (e.g. -9999)")
-    world.add_argument("--swath-m", type=float, help="GeoTIFF: planning swath edge length, metres")
-    world.add_argument("--spacing-m", type=float, help="GeoTIFF: planning grid spacing, metres")
-    world.add_argument(
-        "--terrain-option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="terrain option (repeatable)",
-    )
-    method = parser.add_argument_group("method")
-    if single:
-        method.add_argument(
-            "--model", default="gp", help="gp, bnn, module:Class or file.py:Class; default gp"
-        )
-        method.add_argument(
-            "--strategy",
-            default="active",
-            help="snake, spiral, active, module:Class or file.py:Class; default active",
-        )
-    method.add_argument(
-        "--horizon", choices=("nn", "local", "global"), help="active learner's prediction horizon"
-    )
-    method.add_argument("--stride", type=int, help="science-blind d_sample in cells (default: the terrain's)")
-    method.add_argument(
-        "--model-option", action="append", default=[], metavar="KEY=VALUE", help="e.g. iterations=1000"
-    )
-    method.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
-    episode = parser.add_argument_group("episode")
-    episode.add_argument("--samples", type=_non_negative_int, help="total samples, the seed samples included")
-    episode.add_argument(
-        "--seed-samples", type=_non_negative_int, default=10, help="samples before the first fit"
-    )
-    episode.add_argument(
-        "--noise", type=_variance, default=0.0, metavar="VARIANCE", help="measurement noise variance"
-    )
-    episode.add_argument("--seed", type=_non_negative_int, default=0)
-    episode.add_argument(
-        "--mode",
-        default="physics",
-        help="physics (drive there in MuJoCo; default) or grid (arrive exactly at the planned cell, as the paper)",
-    )
-    physics = parser.add_argument_group("physics")
-    physics.add_argument("--speed-limit", type=float, metavar="M/S", help="rover top speed (default 0.2 m/s)")
-    physics.add_argument("--gravity", type=float, metavar="M/S2", help="gravity (default: the terrain's)")
-    physics.add_argument(
-        "--timestep",
-        type=float,
-        metavar="S",
-        help="physics step in seconds (default 0.005; larger is faster, with more wheel slip and energy)",
-    )
-    physics.add_argument(
-        "--world-scale",
-        type=float,
-        metavar="S",
-        help="shrink the world by 0 < S <= 1 (slopes kept); default 1",
-    )
-    physics.add_argument("--no-render", action="store_true", help="turn off everything visual")
-    physics.add_argument(
-        "--frame-rate",
-        type=float,
-        metavar="HZ",
-        default=0.5,
-        help="video frames per simulated second (default 0.5, played back at 10 fps)",
-    )
+    """Every run option's flag (`rover_sim.runs.options`), and the output flags."""
+    from rover_sim.runs.options import add_flags
+
+    add_flags(parser, exclude=() if single else ("model", "strategy", "seed"))
     output = parser.add_argument_group("output")
     output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     output.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _options(pairs: Sequence[str]) -> dict[str, object]:
-    from rover_sim.registry import parse_option
-
-    return dict(parse_option(p) for p in pairs)
-
-
 def _config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    from rover_sim.run import RunConfig
+    from rover_sim.runs.options import config_from_flags
 
-    terrain_options = _options(args.terrain_option)
-    geotiff = {
-        "dem_scale": args.dem_scale,
-        "dem_nodata": args.dem_nodata,
-        "science_scale": args.science_scale,
-        "science_nodata": args.science_nodata,
-        "swath_m": args.swath_m,
-        "spacing_m": args.spacing_m,
-    }
-    given = {k: v for k, v in geotiff.items() if v is not None}
-    if given and not args.dem:
-        raise UserError(f"--{next(iter(given)).replace('_', '-')} applies to GeoTIFF input and needs --dem")
-    terrain_options.update(given)
-    return RunConfig(
-        terrain=args.terrain,
-        model=getattr(args, "model", "gp"),
-        strategy=getattr(args, "strategy", "active"),
-        seed=args.seed,
-        mode=args.mode,
-        samples=args.samples,
-        noise_variance=args.noise,
-        horizon=args.horizon,
-        stride=args.stride,
-        seed_samples=args.seed_samples,
-        terrain_options=terrain_options,
-        model_options=_options(args.model_option),
-        strategy_options=_options(args.strategy_option),
-        dem=args.dem,
-        science=args.science,
-        speed_limit_m_s=args.speed_limit,
-        gravity_m_s2=args.gravity,
-        timestep_s=args.timestep,
-        world_scale=args.world_scale,
-        render=not args.no_render,
-        frame_rate_hz=args.frame_rate,
-    )
+    return config_from_flags(args)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from rover_sim.run import ProgressBar, execute
+    from rover_sim.runs.run import ProgressBar, execute
 
     config = _config(args)
     callbacks = [] if args.quiet else [ProgressBar(f"{config.model}/{config.strategy}")]
@@ -241,7 +105,8 @@ def _summary(document: dict, out: Path) -> str:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from rover_sim.run import ProgressBar, RunConfig, execute
+    from rover_sim.runs.options import RunConfig
+    from rover_sim.runs.run import ProgressBar, execute
 
     if args.out:
         out = Path(args.out)
@@ -301,7 +166,7 @@ def _list_of(text: str, what: str) -> list[str]:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from rover_sim.compare import compare
+    from rover_sim.runs.compare import compare
 
     seeds = []
     for text in _list_of(args.seeds, "seeds"):
@@ -323,7 +188,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
-    from rover_sim.campaign import campaign_table, load_campaign, run_campaign, select
+    from rover_sim.runs.campaign import campaign_table, load_campaign, run_campaign, select
 
     trials = select(load_campaign(args.config), args.only or [])
     out = Path(args.out)
@@ -358,10 +223,10 @@ def _campaign(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from rover_sim.report import write_report
+    from rover_sim.records.report import write_report
 
     if not (Path(args.run_dir) / "run.mcap").exists() and Path(args.run_dir).is_dir():
-        from rover_sim.campaign_report import write_campaign_report
+        from rover_sim.records.campaign_report import write_campaign_report
 
         written = write_campaign_report(args.run_dir)
         print(written["summary_md"].read_text().split("\n## Figures")[0].rstrip())
@@ -391,12 +256,13 @@ def _report(args: argparse.Namespace) -> int:
 
 def _terrain_export(args: argparse.Namespace) -> int:
     from rover_sim.registry import make_terrain
+    from rover_sim.runs.options import parse_key_values
     from terrains.mesh import EXPORT_FORMATS, export_terrain
 
     formats = ("geotiff", *EXPORT_FORMATS)
     if args.format not in formats:
         raise UserError(f"unknown format {args.format!r}; expected one of {', '.join(formats)}")
-    terrain = make_terrain(args.name, **_options(args.terrain_option))
+    terrain = make_terrain(args.name, **parse_key_values(args.terrain_option))
     if args.format != "geotiff":
         path = Path(args.out)
         if path.suffix.lstrip(".") != args.format:
@@ -490,7 +356,7 @@ def _parser() -> argparse.ArgumentParser:
     campaign.add_argument(
         "--lockstep",
         type=int,
-        default=8,  # = rover_sim.campaign.DEFAULT_LOCKSTEP, which is imported only when a campaign runs
+        default=8,  # = rover_sim.runs.campaign.DEFAULT_LOCKSTEP, which is imported only when a campaign runs
         metavar="N",
         help="train up to N trials' BNNs side by side in one worker, each exactly as alone "
         "(default 8; 1 runs every trial alone)",

@@ -27,7 +27,6 @@ __all__ = [
     "make_terrain",
     "make_model",
     "make_strategy",
-    "parse_option",
     "accepted_options",
 ]
 
@@ -151,20 +150,3 @@ def make_strategy(
     if not callable(getattr(strategy, "propose", None)) or not callable(getattr(strategy, "reset", None)):
         raise UserError(f"strategy {spec!r} must define reset(grid, start, rng) and propose(observation)")
     return strategy
-
-
-def parse_option(text: str) -> tuple[str, Any]:
-    """``KEY=VALUE`` from the command line; VALUE becomes an int, float, bool or string."""
-    key, sep, raw = text.partition("=")
-    key = key.strip().replace("-", "_")
-    if not sep or not key.isidentifier():
-        raise UserError(f"option {text!r} is not of the form KEY=VALUE")
-    lowered = raw.strip().lower()
-    if lowered in ("true", "false"):
-        return key, lowered == "true"
-    for convert in (int, float):
-        try:
-            return key, convert(raw)
-        except ValueError:
-            pass
-    return key, raw

@@ -233,7 +233,7 @@ def _row(name: str, reference: list[float], ours: list[float]) -> dict[str, Any]
 def bench_physics(legs: int) -> list[dict[str, Any]]:
     from bench_physics import realtime_factor
 
-    from rover_sim.render import gl_backend_available
+    from rover_sim.records.render import gl_backend_available
 
     rows = []
     renders = [False] + ([True] if gl_backend_available()[0] else [])
@@ -294,14 +294,14 @@ def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: fl
     Each step's cost is modelled as linear in the sample count n (the network's batch;
     the GP's solves are small at these n), fitted to measured fit + predict times, plus a
     per-step overhead (strategy, metrics, log) measured from grid runs. The campaign's own
-    trial list is cut into the lockstep groups it runs (`rover_sim.campaign`); a group
+    trial list is cut into the lockstep groups it runs (`rover_sim.runs.campaign`); a group
     costs the sum over its steps n = 10..N of its networks' per-network cost in lockstep,
     and the groups go to two workers in order, each to the first one free. The reference
     runs every trial alone with the paper's loops. ``scale`` converts a shortened BNN
     schedule's measurement (smoke mode) back to the full 10,000 iterations, roughly (the
     MC passes are scaled with it).
     """
-    from rover_sim.campaign import DEFAULT_LOCKSTEP, _groups, load_campaign
+    from rover_sim.runs.campaign import DEFAULT_LOCKSTEP, load_campaign, lockstep_groups
 
     trials = load_campaign(HERE / "campaigns" / "paper.toml")
     samples = {label: count for label, (count, _, _) in ENVIRONMENTS.items()}
@@ -318,7 +318,7 @@ def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: fl
             costs[model] = (slope, intercept)
             models_per_step[f"{label}_{model}_step_s"] = f"{intercept:.3g} + {slope:.3g} * n"
         jobs = []
-        for members in _groups(trials, lockstep):
+        for members in lockstep_groups(trials, lockstep):
             config = members[0].config
             slope, intercept = costs[config.model]
             n = np.arange(SEED_SAMPLES, samples[config.terrain] + 1)
@@ -334,7 +334,8 @@ def campaign_estimate(iterations: int, passes: int, scale: float, overhead_s: fl
 
 def step_overhead() -> float:
     """Seconds per step outside the model in a grid run (strategy, metrics, MCAP log)."""
-    from rover_sim.run import RunConfig, execute
+    from rover_sim.runs.options import RunConfig
+    from rover_sim.runs.run import execute
 
     document = execute(RunConfig(terrain="parabola", mode="grid", samples=60, render=False), None)
     fits = [f for f in document["fit_seconds"] if f is not None]
@@ -344,7 +345,7 @@ def step_overhead() -> float:
 
 def bench_memory(samples: int, seed_samples: int) -> dict[str, Any]:
     code = (
-        "import resource, sys; from rover_sim.run import RunConfig, execute; "
+        "import resource, sys; from rover_sim.runs.options import RunConfig; from rover_sim.runs.run import execute; "
         f"execute(RunConfig(terrain='lunar-6km', samples={samples}, seed_samples={seed_samples}, render=False), None); "
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
     )
@@ -394,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     lone, lone_means = bench_bnn(seeds=2 if smoke else 10, iterations=iterations, passes=passes)
     show(lone)
     # As campaigns run BNN trials: a group in lockstep, each network exactly as alone.
-    from rover_sim.campaign import DEFAULT_LOCKSTEP
+    from rover_sim.runs.campaign import DEFAULT_LOCKSTEP
 
     show(bench_bnn_lockstep(lone, lone_means, DEFAULT_LOCKSTEP, iterations, passes))
     # A lone step on both cores: timing only (two seeds cannot judge the RMS).

@@ -31,8 +31,8 @@ import numpy as np  # noqa: E402
 
 def _snake(legs: int, *, timestep_s: float | None = None, observers: list | None = None) -> tuple:
     """Drive ``legs`` legs of the parabola's science-blind snake; (moves, simulated s, wall s)."""
-    from rover_sim.physics import PhysicsMover, PhysicsOptions
     from rover_sim.registry import make_terrain
+    from rover_sim.sim.physics import PhysicsMover, PhysicsOptions
     from strategies.science_blind import snake_path
 
     terrain = make_terrain("parabola")
@@ -50,12 +50,13 @@ def _snake(legs: int, *, timestep_s: float | None = None, observers: list | None
 def realtime_factor(legs: int, *, render: bool = False) -> dict:
     import tempfile
 
-    from rover_sim.run import RunConfig, RunFilm
+    from rover_sim.records.film import RunFilm
+    from rover_sim.runs.options import RunConfig
 
     frames = None
     observers = []
     if render:
-        from rover_sim.render import FrameRecorder
+        from rover_sim.records.render import FrameRecorder
 
         # The run's default frame rate and cameras, with the videos encoded as in a run.
         frames = FrameRecorder(
@@ -120,7 +121,8 @@ def timestep_study(legs: int, steps: list[float]) -> list[dict]:
 
 
 def reach_rate(terrain: str, samples: int | None, world_scale: float | None) -> dict:
-    from rover_sim.run import RunConfig, execute
+    from rover_sim.runs.options import RunConfig
+    from rover_sim.runs.run import execute
 
     config = RunConfig(
         terrain=terrain,
@@ -165,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         steps = [float(text) for text in args.timesteps.split(",") if text.strip()]
     except ValueError:
         parser.error(f"--timesteps takes seconds separated by commas, got {args.timesteps!r}")
-    from rover_sim.scene import MAX_TIMESTEP_S
+    from rover_sim.sim.timing import MAX_TIMESTEP_S
 
     if any(not (0 < step <= MAX_TIMESTEP_S) for step in steps):
         parser.error(f"--timesteps must each be in (0, {MAX_TIMESTEP_S:g}] s, got {args.timesteps!r}")
@@ -181,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     if not args.no_render:
-        from rover_sim.render import gl_backend_available
+        from rover_sim.records.render import gl_backend_available
 
         available, reason = gl_backend_available()
         if available:

@@ -3,7 +3,7 @@
 
 GP and BNN x {snake, spiral, AL-nn, AL-local, AL-global} on the noiseless parabola and
 Townsend, 3 seeds each, as in Table 2 of Akins & Zhu. The trials run as a campaign
-(`rover_sim.campaign`: worker processes, BNN trials in lockstep groups) into
+(`rover_sim.runs.campaign`: worker processes, BNN trials in lockstep groups) into
 ``--out``/trials/; a finished trial is read, not rerun, so an interrupted reproduction
 resumes where it stopped.
 
@@ -60,8 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.bnn_iterations < 1 or args.workers < 1:
         print("reproduce_paper: --bnn-iterations and --workers must be >= 1", file=sys.stderr)
         return 2
-    from rover_sim.campaign import Trial, run_campaign
-    from rover_sim.run import RunConfig
+    from rover_sim.runs.campaign import Trial, run_campaign
+    from rover_sim.runs.options import RunConfig
 
     out = Path(args.out)
     trials = []
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 1
     documents = [json.loads((out / "trials" / t.id / "metrics.json").read_text()) for t in trials]
-    from rover_sim.tables import markdown_table, summarise
+    from rover_sim.records.tables import markdown_table, summarise
 
     rows = summarise(documents, order=list(STRATEGIES))
     text = (

@@ -2,8 +2,7 @@
 
 The mesh lies in the terrain's local frame: x east, y north, z up, all in metres, one
 vertex per elevation node (fewer when the raster is too large, see `terrain_mesh`).
-`science_colours` is the project's one colour map for science values; it lives here
-because `terrains` may not import matplotlib (or anything above it).
+Vertex colours follow the project's one colour rule, `terrains.colours`.
 """
 
 from __future__ import annotations
@@ -16,58 +15,15 @@ import numpy as np
 
 from terrains.atomic import atomic_path
 from terrains.base import Terrain, TerrainError
+from terrains.colours import science_colours, science_range
 
 if TYPE_CHECKING:  # trimesh is imported only when a mesh is built: colours need numpy alone
     import trimesh
 
-__all__ = ["EXPORT_FORMATS", "MISSING_RGB", "export_terrain", "science_colours", "terrain_mesh"]
+__all__ = ["EXPORT_FORMATS", "export_terrain", "terrain_mesh"]
 
 #: File formats `export_terrain` writes. STL stores no colours.
 EXPORT_FORMATS = ("glb", "ply", "stl")
-
-#: Colour of a value with no data (NaN): mid grey, outside the colour map's hues.
-MISSING_RGB = (0.5, 0.5, 0.5)
-
-# A perceptually ordered colour map (dark violet - blue - teal - green - yellow, close to
-# viridis), given by anchors and interpolated linearly between them.
-_COLOUR_ANCHORS = np.array(
-    [
-        [0.27, 0.00, 0.33],
-        [0.23, 0.32, 0.55],
-        [0.13, 0.57, 0.55],
-        [0.37, 0.79, 0.38],
-        [0.99, 0.91, 0.14],
-    ]
-)
-
-
-def science_colours(values: np.ndarray, *, value_range: tuple[float, float] | None = None) -> np.ndarray:
-    """RGB colour of each science value.
-
-    Args:
-        values: (...) science values, any units; NaN means no data.
-        value_range: (low, high) mapped to the two ends of the colour map; values outside
-            are clipped. Default: the finite minimum and maximum of ``values``.
-    Returns:
-        (..., 3) float64 RGB in [0, 1]; `MISSING_RGB` where the value is not finite.
-    """
-    values = np.asarray(values, dtype=np.float64)
-    finite = np.isfinite(values)
-    if value_range is not None:
-        low, high = float(value_range[0]), float(value_range[1])
-    elif finite.any():
-        low, high = float(values[finite].min()), float(values[finite].max())
-    else:
-        low, high = 0.0, 1.0
-    # A constant field has no range; max() keeps the division finite and maps it to the low end.
-    t = np.clip((np.where(finite, values, low) - low) / max(high - low, 1e-12), 0.0, 1.0)
-    position = t * (len(_COLOUR_ANCHORS) - 1)
-    lower = np.minimum(position.astype(np.int64), len(_COLOUR_ANCHORS) - 2)
-    fraction = (position - lower)[..., None]
-    rgb = _COLOUR_ANCHORS[lower] * (1.0 - fraction) + _COLOUR_ANCHORS[lower + 1] * fraction
-    rgb[~finite] = MISSING_RGB
-    return rgb
-
 
 def _strided_indices(count: int, stride: int) -> np.ndarray:
     """Every ``stride``-th index of ``range(count)``, always ending on the last one.
@@ -91,7 +47,7 @@ def terrain_mesh(terrain: Terrain, *, max_vertices: int = 1_000_000) -> trimesh.
     without elevation data (NaN) are left out together with the triangles touching them.
 
     Colours: the science field sampled (bilinearly) at each vertex through
-    `science_colours`, scaled over the values the mesh shows; no data is grey.
+    `science_colours` over `science_range(terrain)`, as everywhere; no data is grey.
 
     Args:
         terrain: the terrain to mesh.
@@ -143,7 +99,7 @@ def terrain_mesh(terrain: Terrain, *, max_vertices: int = 1_000_000) -> trimesh.
 
     science = terrain.science.sample(vertices[:, :2])
     rgba = np.empty((len(vertices), 4), dtype=np.uint8)
-    rgba[:, :3] = np.round(science_colours(science) * 255).astype(np.uint8)
+    rgba[:, :3] = np.round(science_colours(science, value_range=science_range(terrain)) * 255).astype(np.uint8)
     rgba[:, 3] = 255
     # process=False: keep the vertices exactly as built (no merging or reordering), so that
     # vertex i is a known raster node.

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from rover_sim.campaign import load_campaign, run_campaign
 from rover_sim.errors import UserError
+from rover_sim.runs.campaign import load_campaign, run_campaign
 
 CAMPAIGN = """
 mode = "grid"
@@ -91,7 +91,7 @@ def test_a_failing_trial_is_recorded_the_rest_finish_and_a_rerun_redoes_nothing(
 
 
 def test_campaign_results_equal_single_runs(tmp_path, campaign):
-    from rover_sim.run import execute
+    from rover_sim.runs.run import execute
 
     trial = load_campaign(campaign)[0]
     run_campaign([trial], tmp_path / "out", workers=1, progress=False)
@@ -281,7 +281,7 @@ def test_terrain_tables_give_each_environment_its_noise_and_options(tmp_path):
     [
         ("[{ label = 'x' }]", "needs a name"),
         ("[{ name = 'parabola', colour = 1 }]", "unknown terrain key 'colour'"),
-        ("[{ name = 'parabola', noise_variance = 'lots' }]", "noise_variance must be a number"),
+        ("[{ name = 'parabola', noise_variance = 'lots' }]", "'noise_variance' must be a number, got 'lots'"),
         ("['parabola', { name = 'parabola' }]", "share a label"),
         ("[3]", "must be a str or dict"),
     ],
@@ -294,7 +294,7 @@ def test_bad_terrain_entries_are_clear_errors(tmp_path, terrains, fragment):
 
 
 def test_only_selects_a_subset_and_rejects_bad_filters():
-    from rover_sim.campaign import select
+    from rover_sim.runs.campaign import select
 
     trials = load_campaign(Path(__file__).resolve().parents[1] / "scripts" / "campaigns" / "paper.toml")
     assert len(trials) == 180
@@ -322,8 +322,8 @@ def test_the_shipped_physics_campaign_loads():
 def test_campaign_report_writes_the_papers_figures_and_tables(tmp_path):
     import csv
 
-    from rover_sim.campaign_report import write_campaign_report
     from rover_sim.cli import main
+    from rover_sim.records.campaign_report import write_campaign_report
 
     path = tmp_path / "c.toml"
     path.write_text(
@@ -374,7 +374,7 @@ def test_campaign_report_of_a_folder_without_trials_is_a_clear_error(tmp_path, c
 
 
 def test_a_physics_trial_is_the_same_in_the_main_process_a_worker_and_on_ray(tmp_path, ray_head):
-    from rover_sim.run import execute
+    from rover_sim.runs.run import execute
 
     path = tmp_path / "physics.toml"
     path.write_text(
@@ -468,15 +468,15 @@ label = "broken"
 
 def test_bnn_trials_in_lockstep_give_exactly_their_lone_results(tmp_path):
 
-    from rover_sim.campaign import _groups
+    from rover_sim.runs.campaign import lockstep_groups
 
     (tmp_path / "broken.py").write_text(BROKEN)
     path = tmp_path / "bnn.toml"
     path.write_text(BNN_CAMPAIGN.format(plugin=f"{tmp_path / 'broken.py'}:Broken"))
     trials = load_campaign(path)
-    assert [len(group) for group in _groups(trials, 8)] == [6]
-    assert [len(group) for group in _groups(trials, 4)] == [3, 3]
-    assert [len(group) for group in _groups(trials, 1)] == [1] * 6
+    assert [len(group) for group in lockstep_groups(trials, 8)] == [6]
+    assert [len(group) for group in lockstep_groups(trials, 4)] == [3, 3]
+    assert [len(group) for group in lockstep_groups(trials, 1)] == [1] * 6
     # One torch thread per worker (the default), under which lockstep is bitwise exact.
     workers = os.cpu_count() or 1
     together = run_campaign(trials, tmp_path / "together", workers=workers, progress=False, lockstep=6)

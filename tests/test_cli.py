@@ -24,8 +24,9 @@ def rover_sim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProces
 
 
 def assert_user_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
-    """Non-zero exit, one line on stderr naming the problem, no traceback."""
-    assert result.returncode != 0, result.stdout
+    """Exit status 2 (the documented status of bad input), one line on stderr naming the
+    problem, no traceback."""
+    assert result.returncode == 2, (result.returncode, result.stdout, result.stderr)
     assert "Traceback" not in result.stderr, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert lines, "no error message"
@@ -78,7 +79,7 @@ def test_demo_runs_and_summarises(tmp_path):
     assert document["mode"] == "physics" and len(document["samples"]) == 60
     written = {p.name for p in (tmp_path / "demo").iterdir()}
     assert {"run.mcap", "metrics.json", "maps.png", "curves.png", "trajectory.png"} <= written
-    from rover_sim.render import gl_backend_available
+    from rover_sim.records.render import gl_backend_available
 
     if gl_backend_available()[0]:
         assert "video.mp4" in written and "video" in result.stdout
@@ -129,22 +130,22 @@ BAD_INPUT = [
     (["--samples", "-5"], ["--samples", "-5"]),
     (["--samples", "5"], ["at least the 10 seed samples"]),
     (["--samples", "500"], ["500", "441"]),
-    (["--noise", "-1"], ["--noise"]),
-    (["--noise", "nan"], ["--noise"]),
-    (["--mode", "teleport"], ["unknown mode 'teleport'"]),
-    (["--speed-limit", "-1"], ["speed limit", "-1"]),
-    (["--frame-rate", "0"], ["frame rate", "0"]),
-    (["--world-scale", "3"], ["world scale", "3"]),
-    (["--mode", "grid", "--gravity", "3.7"], ["physics only"]),
+    (["--noise", "-1"], ["--noise", "got -1", ">= 0"]),
+    (["--noise", "nan"], ["--noise", "finite", "nan"]),
+    (["--mode", "teleport"], ["unknown mode 'teleport'", "physics, grid"]),
+    (["--speed-limit", "-1"], ["--speed-limit", "got -1", "> 0 m/s"]),
+    (["--frame-rate", "0"], ["--frame-rate", "got 0", "> 0 Hz"]),
+    (["--world-scale", "3"], ["--world-scale", "got 3", "(0, 1]"]),
+    (["--mode", "grid", "--gravity", "3.7"], ["--gravity", "physics only"]),
     (["--timestep", "0.05"], ["timestep", "0.05", "0.01"]),
     (["--timestep", "0"], ["timestep", "got 0"]),
-    (["--mode", "grid", "--timestep", "0.002"], ["physics only"]),
+    (["--mode", "grid", "--timestep", "0.002"], ["--timestep", "physics only"]),
     (["--strategy", "snake", "--horizon", "nn"], ["no option 'horizon'"]),
     (["--terrain-option", "grid_size=2"], ["grid_size", "at least 3"]),
     (["--terrain-option", "colour=red"], ["no option 'colour'", "grid_size"]),
-    (["--model-option", "iterations=0"], ["iterations"]),
+    (["--model-option", "iterations=0"], ["iterations", "0"]),
     (["--dem", "missing.tif"], ["missing.tif"]),
-    (["--dem-scale", "0.5"], ["needs --dem"]),
+    (["--dem-scale", "0.5"], ["--dem-scale", "needs --dem"]),
 ]
 
 
@@ -322,8 +323,8 @@ def test_campaign_lockstep_below_one_is_a_user_error(tmp_path):
 
 
 def test_campaign_lockstep_default_is_the_campaign_modules():
-    from rover_sim.campaign import DEFAULT_LOCKSTEP
     from rover_sim.cli import _parser
+    from rover_sim.runs.campaign import DEFAULT_LOCKSTEP
 
     arguments = _parser().parse_args(["campaign", "c.toml", "--out", "o"])
     assert arguments.lockstep == DEFAULT_LOCKSTEP

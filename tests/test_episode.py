@@ -9,7 +9,8 @@ import pytest
 
 from rover_sim.episode import run_episode
 from rover_sim.registry import make_strategy
-from rover_sim.run import RunConfig, execute
+from rover_sim.runs.options import RunConfig
+from rover_sim.runs.run import execute
 from tests.conftest import NearestNeighbourModel
 
 TIMING_KEYS = {"fit_seconds", "predict_seconds", "wall_seconds"}

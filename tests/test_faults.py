@@ -86,7 +86,7 @@ def test_overwrite_leaves_nothing_of_the_earlier_run(tmp_path, capsys):
 
 
 def test_a_full_disk_is_one_clear_line_and_earlier_files_survive(tmp_path, monkeypatch, capsys):
-    import rover_sim.run as run
+    import rover_sim.runs.run as run
 
     def full(path, **arrays):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))

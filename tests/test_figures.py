@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rover_sim.figures import FIGURE_NAMES, grid_image, run_figures
-from rover_sim.run import RunConfig, execute
+from rover_sim.records.figures import FIGURE_NAMES, grid_image, run_figures
+from rover_sim.runs.options import RunConfig
+from rover_sim.runs.run import execute
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

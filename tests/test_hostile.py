@@ -147,7 +147,7 @@ horizon = "nn"
 
 
 def _load_campaign(path: Path) -> None:
-    from rover_sim.campaign import load_campaign
+    from rover_sim.runs.campaign import load_campaign
 
     try:
         trials = load_campaign(path)
@@ -252,7 +252,7 @@ def _to_toml(document: dict) -> str:
     ],
 )
 def test_negative_and_absurd_campaign_numbers_name_the_bad_value(tmp_path, line, fragment):
-    from rover_sim.campaign import load_campaign
+    from rover_sim.runs.campaign import load_campaign
 
     key = line.split(" = ")[0]
     text = "\n".join(ln for ln in VALID_CAMPAIGN.splitlines() if not ln.startswith(f"{key} ="))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from models.base import Model, ModelError
-from rover_sim.lockstep import Lockstep, fits_together
+from rover_sim.episode.lockstep import Lockstep, fits_together
 
 
 class Batched(Model):

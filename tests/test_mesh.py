@@ -10,7 +10,8 @@ import pytest
 import trimesh
 
 from terrains.base import Raster, TerrainError
-from terrains.mesh import EXPORT_FORMATS, MISSING_RGB, export_terrain, science_colours, terrain_mesh
+from terrains.colours import MISSING_RGB, science_colours, science_range
+from terrains.mesh import EXPORT_FORMATS, export_terrain, terrain_mesh
 
 
 def _raster_bounds(raster: Raster) -> np.ndarray:
@@ -39,7 +40,8 @@ def test_mesh_has_one_vertex_per_node_and_faces_up(small_parabola):
 
 def test_vertex_colours_follow_the_science_field(small_parabola):
     mesh = terrain_mesh(small_parabola)
-    expected = science_colours(small_parabola.science_at(mesh.vertices[:, :2]))
+    values = small_parabola.science_at(mesh.vertices[:, :2])
+    expected = science_colours(values, value_range=science_range(small_parabola))
     np.testing.assert_allclose(mesh.visual.vertex_colors[:, :3] / 255, expected, atol=1 / 255)
     # The parabola's minimum (centre) is the dark end of the map, its corners the bright end.
     centre = np.argmin(np.hypot(mesh.vertices[:, 0], mesh.vertices[:, 1]))

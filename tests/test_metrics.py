@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from rover_sim.metrics import cumulative_path_length, min_location_error, rms_error, settling_convergence
+from rover_sim.episode.metrics import (
+    cumulative_path_length,
+    min_location_error,
+    rms_error,
+    settling_convergence,
+)
 
 
 def test_rms_error_of_a_constant_offset_is_the_offset():

@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from rover_sim.controller import ControllerParams, DriveCommand, drive_command, wheel_commands
 from rover_sim.episode import run_episode
-from rover_sim.physics import PhysicsMover, physical_metrics
+from rover_sim.episode.metrics import physical_metrics
 from rover_sim.registry import make_strategy
-from rover_sim.rover import SOJOURNER, STEER_NAMES
-from rover_sim.scene import build_scene
+from rover_sim.sim.controller import ControllerParams, DriveCommand, drive_command, wheel_commands
+from rover_sim.sim.physics import PhysicsMover
+from rover_sim.sim.rover import SOJOURNER, STEER_NAMES
+from rover_sim.sim.scene import build_scene
 from terrains.base import Raster, terrain_from_rasters
 from tests.conftest import NearestNeighbourModel
 
@@ -103,7 +104,7 @@ def test_on_flat_ground_the_rover_reaches_a_point_10_m_away():
 
 
 def test_the_physics_step_is_configurable_and_a_leg_barely_depends_on_it():
-    from rover_sim.physics import PhysicsOptions
+    from rover_sim.sim.physics import PhysicsOptions
 
     legs = {}
     for step in (0.0025, 0.005, 0.01):
@@ -170,7 +171,8 @@ def test_a_tipped_rover_is_recovered_upright():
 
 
 def test_a_physics_run_is_deterministic_for_a_seed_and_records_physical_metrics(tmp_path):
-    from rover_sim.run import RunConfig, execute
+    from rover_sim.runs.options import RunConfig
+    from rover_sim.runs.run import execute
 
     config = RunConfig(terrain="parabola", model="gp", strategy="active", samples=12, mode="physics")
     first, again = execute(config, None), execute(config, None)
@@ -249,7 +251,7 @@ def test_a_non_finite_state_is_an_unstable_leg_and_the_rover_is_recovered():
 
 
 def test_a_leg_over_its_time_budget_is_a_timeout():
-    from rover_sim.physics import PhysicsOptions
+    from rover_sim.sim.physics import PhysicsOptions
 
     mover = PhysicsMover(options=PhysicsOptions(leg_time_base_s=5.0, leg_time_per_m_s=0.0))
     mover.reset(plane_terrain(), np.zeros(2))
@@ -275,7 +277,7 @@ def _drive_plan(terrain, targets_xy, start_xy, *, options=None):
     """Drive to each target in turn from ``start_xy``; returns the moves and the wall time."""
     import time
 
-    from rover_sim.physics import PhysicsOptions
+    from rover_sim.sim.physics import PhysicsOptions
 
     mover = PhysicsMover(options=options or PhysicsOptions(stuck_window_s=6.0, leg_time_base_s=30.0,
                                                           leg_time_per_m_s=4.0, leg_wall_s=30.0))  # fmt: skip
@@ -302,7 +304,7 @@ FAULTY_WORLDS = {
 
 @pytest.mark.parametrize("world", sorted(FAULTY_WORLDS))
 def test_hostile_terrain_gives_recorded_faults_and_bounded_legs_never_a_hang(world):
-    from rover_sim.physics import FAULTS
+    from rover_sim.episode.metrics import FAULTS
 
     shape, start, targets = FAULTY_WORLDS[world]
     terrain = _shaped_terrain(shape)
@@ -321,7 +323,7 @@ def test_hostile_terrain_gives_recorded_faults_and_bounded_legs_never_a_hang(wor
 def test_a_leg_over_its_wall_clock_budget_is_a_timeout():
     import time
 
-    from rover_sim.physics import PhysicsOptions
+    from rover_sim.sim.physics import PhysicsOptions
 
     mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3, leg_wall_per_simulated_s=0.0))
     mover.reset(plane_terrain(), np.zeros(2))
@@ -332,7 +334,7 @@ def test_a_leg_over_its_wall_clock_budget_is_a_timeout():
 
 
 def test_the_wall_clock_budget_grows_with_the_legs_simulated_budget():
-    from rover_sim.physics import PhysicsOptions
+    from rover_sim.sim.physics import PhysicsOptions
 
     # A 15 m leg has 60 + 20 * 15 = 360 s of simulated budget, so 0.3 s + 10 % of it (36 s)
     # of wall time: enough to drive it on any machine.

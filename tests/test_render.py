@@ -21,15 +21,15 @@ import pytest  # noqa: E402
 
 from rover_sim.episode import run_episode  # noqa: E402
 from rover_sim.errors import UserError  # noqa: E402
-from rover_sim.physics import PhysicsMover  # noqa: E402
-from rover_sim.registry import make_strategy  # noqa: E402
-from rover_sim.render import (  # noqa: E402
+from rover_sim.records.render import (  # noqa: E402
     FrameRecorder,
     RenderingUnavailable,
     _unavailable_message,
     gl_backend_available,
 )
-from rover_sim.video import VideoWriter, read_pixel_format, read_video_frames, read_video_info  # noqa: E402
+from rover_sim.records.video import VideoWriter, read_pixel_format, read_video_frames, read_video_info  # noqa: E402
+from rover_sim.registry import make_strategy  # noqa: E402
+from rover_sim.sim.physics import PhysicsMover  # noqa: E402
 from tests.conftest import NearestNeighbourModel  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,7 +105,9 @@ def test_a_process_on_an_unusable_backend_reports_it_in_one_line():
     environment = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     environment.update(MUJOCO_GL="glfw", PYTHONPATH=str(ROOT))
     environment.pop("PYOPENGL_PLATFORM", None)
-    code = "from rover_sim.render import gl_backend_available as g; ok, why = g(); print(ok); print(why)"
+    code = (
+        "from rover_sim.records.render import gl_backend_available as g; ok, why = g(); print(ok); print(why)"
+    )
     child = subprocess.run(
         [sys.executable, "-c", code], env=environment, capture_output=True, text=True, cwd=ROOT, timeout=180
     )

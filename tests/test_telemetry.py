@@ -1,4 +1,4 @@
-"""Telemetry: the MCAP recorder, read back through the mcap reader and `rover_sim.report`.
+"""Telemetry: the MCAP recorder, read back through the mcap reader and `rover_sim.records.report`.
 
 Short runs on the parabola in grid mode (through `execute`) and physics mode (the loop
 built here, since the recorder must also watch the physics); a run killed with SIGKILL;
@@ -24,11 +24,13 @@ import pytest
 from mcap.reader import make_reader
 
 from rover_sim.episode import EpisodeCallback, run_episode
-from rover_sim.physics import PhysicsMover, PhysicsOptions
+from rover_sim.records.recorder import McapRecorder
+from rover_sim.records.report import metrics_from_log, read_run
+from rover_sim.records.schemas import IMAGE_FORMATS, SCHEMAS, TOPIC_SCHEMAS
 from rover_sim.registry import make_model, make_strategy, make_terrain
-from rover_sim.report import metrics_from_log, read_run
-from rover_sim.run import RunConfig, execute, metrics_document
-from rover_sim.telemetry import IMAGE_FORMATS, SCHEMAS, TOPIC_SCHEMAS, McapRecorder
+from rover_sim.runs.options import RunConfig
+from rover_sim.runs.run import execute, metrics_document
+from rover_sim.sim.physics import PhysicsMover, PhysicsOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = 12

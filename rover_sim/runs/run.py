@@ -5,9 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 import sys
-from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -15,90 +13,21 @@ from typing import Any
 import numpy as np
 
 from rover_sim.episode import (
-    DEFAULT_SEED_SAMPLES,
     EpisodeCallback,
     EpisodeResult,
     Fitter,
     Sample,
     run_episode,
 )
+from rover_sim.episode.metrics import physical_metrics
 from rover_sim.errors import UserError
+from rover_sim.files import write_json_atomic, write_npz_atomic
 from rover_sim.registry import build, make_model, make_strategy, make_terrain
-from terrains.atomic import atomic_path
+from rover_sim.runs.options import RunConfig
+from rover_sim.sim.timing import DEFAULT_TIMESTEP_S
 from terrains.base import Terrain
 
-__all__ = ["RunConfig", "load_terrain", "execute", "metrics_document", "write_json_atomic", "MODES"]
-
-MODES = ("physics", "grid")
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """What to run. Terrain: a registry name, or ``dem`` (and ``science``) GeoTIFF paths."""
-
-    terrain: str = "parabola"
-    model: str = "gp"
-    strategy: str = "active"
-    seed: int = 0
-    mode: str = "physics"
-    samples: int | None = None
-    noise_variance: float = 0.0
-    horizon: str | None = None
-    stride: int | None = None
-    seed_samples: int = DEFAULT_SEED_SAMPLES
-    terrain_options: dict[str, Any] = field(default_factory=dict)
-    model_options: dict[str, Any] = field(default_factory=dict)
-    strategy_options: dict[str, Any] = field(default_factory=dict)
-    dem: str | None = None
-    science: str | None = None
-    speed_limit_m_s: float | None = None
-    gravity_m_s2: float | None = None
-    timestep_s: float | None = None
-    world_scale: float | None = None
-    render: bool = True
-    frame_rate_hz: float = 0.5
-
-    def validate(self) -> None:
-        if self.mode not in MODES:
-            raise UserError(f"unknown mode {self.mode!r}; expected one of {', '.join(MODES)}")
-        if not (isinstance(self.noise_variance, (int, float)) and math.isfinite(self.noise_variance)):
-            raise UserError(f"noise variance must be a finite number >= 0, got {self.noise_variance!r}")
-        if self.noise_variance < 0:
-            raise UserError(f"noise variance must be >= 0, got {self.noise_variance!r}")
-        if self.seed < 0:
-            raise UserError(f"seed must be >= 0, got {self.seed}")
-        if self.seed_samples < 1:
-            raise UserError(f"seed samples must be >= 1, got {self.seed_samples}")
-        if self.samples is not None and self.samples < self.seed_samples:
-            raise UserError(
-                f"samples must be at least the {self.seed_samples} seed samples "
-                f"(the count includes them), got {self.samples}"
-            )
-        if self.science and not self.dem:
-            raise UserError("--science needs --dem")
-        for name, value in (("speed limit", self.speed_limit_m_s), ("gravity", self.gravity_m_s2)):
-            if value is not None and not (math.isfinite(value) and value > 0):
-                raise UserError(f"{name} must be a positive number, got {value!r}")
-        if self.timestep_s is not None:
-            self._check_timestep()
-        if self.world_scale is not None and not (
-            math.isfinite(self.world_scale) and 0 < self.world_scale <= 1
-        ):
-            raise UserError(f"world scale must be in (0, 1], got {self.world_scale!r}")
-        if self.mode != "physics" and (self.speed_limit_m_s or self.gravity_m_s2 or self.timestep_s):
-            raise UserError("--speed-limit, --gravity and --timestep apply to --mode physics only")
-
-    def _check_timestep(self) -> None:
-        from rover_sim.scene import DEFAULT_TIMESTEP_S, MAX_TIMESTEP_S
-
-        value = self.timestep_s
-        if isinstance(value, bool) or not (
-            isinstance(value, (int, float)) and math.isfinite(value) and 0 < value <= MAX_TIMESTEP_S
-        ):
-            raise UserError(
-                f"physics timestep must be in (0, {MAX_TIMESTEP_S:g}] s (default {DEFAULT_TIMESTEP_S:g}), "
-                f"got {value!r}"
-            )
+__all__ = ["load_terrain", "execute", "metrics_document"]
 
 
 def load_terrain(config: RunConfig) -> Terrain:
@@ -107,7 +36,7 @@ def load_terrain(config: RunConfig) -> Terrain:
         from terrains.geotiff import terrain_from_geotiff
 
         factory = functools.partial(terrain_from_geotiff, config.dem, config.science)
-        return build(factory, config.terrain_options, "GeoTIFF terrain", config.dem)
+        return build(factory, config.resolved_terrain_options, "GeoTIFF terrain", config.dem)
     options = dict(config.terrain_options)
     if config.world_scale is not None:
         options["world_scale"] = config.world_scale
@@ -157,7 +86,7 @@ def metrics_document(
         "schema_version": 1,
         "rover_sim_version": _version(),
         "terrain": terrain.name,
-        "terrain_options": config.terrain_options,
+        "terrain_options": config.resolved_terrain_options,
         "model": config.model,
         "model_options": model_options,
         "strategy": config.strategy,
@@ -191,8 +120,6 @@ def metrics_document(
         "wall_seconds": result.wall_seconds,
     }
     if config.mode == "physics":
-        from rover_sim.physics import physical_metrics
-
         physical = physical_metrics([s.leg for s in result.samples], index)
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
@@ -208,22 +135,7 @@ def mover_gravity(config: RunConfig, terrain: Terrain) -> float:
 
 def mover_timestep(config: RunConfig) -> float:
     """Physics step the run used, s."""
-    from rover_sim.scene import DEFAULT_TIMESTEP_S
-
     return DEFAULT_TIMESTEP_S if config.timestep_s is None else float(config.timestep_s)
-
-
-def write_json_atomic(path: Path, document: dict[str, Any]) -> None:
-    """Write JSON so that a crash leaves either the old file or the new one, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as temporary:
-        temporary.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n")
-
-
-def write_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
-    """Write a compressed ``.npz`` through a temporary file and a rename."""
-    with atomic_path(path, suffix=".npz") as temporary:
-        np.savez_compressed(temporary, **arrays)
 
 
 #: Everything a run writes into its folder (``rover-sim report`` adds report.json).
@@ -278,49 +190,6 @@ class ProgressBar(EpisodeCallback):
 
     def on_end(self, result) -> None:  # type: ignore[no-untyped-def]
         self.bar.close()
-
-
-class RunFilm:
-    """Turns the renderer's frames into the run's video and the log's camera images.
-
-    Each frame time gives one video frame with the chase view (left) beside the overhead
-    view (right), and one JPEG per camera in ``run.mcap``.
-    """
-
-    CAMERAS = ("chase", "overhead")
-    JPEG_QUALITY = 85
-    #: Shadows and anti-aliasing double the cost of a frame on a CPU renderer; a run's film
-    #: does without them so that rendering keeps up with the physics.
-    RENDER_OPTIONS = {"shadows": False, "multisamples": 0}
-
-    def __init__(self, path: Path, recorder: Any) -> None:
-        self.path = path
-        self.recorder = recorder
-        self._pending: dict[str, np.ndarray] = {}
-        self._video: Any = None
-
-    def add(self, camera: str, time_s: float, rgb: np.ndarray) -> None:
-        """Take one rendered (h, w, 3) uint8 frame of ``camera`` at simulated ``time_s``."""
-        import io
-
-        from PIL import Image
-
-        buffer = io.BytesIO()
-        Image.fromarray(rgb).save(buffer, format="JPEG", quality=self.JPEG_QUALITY)
-        self.recorder.add_image(camera, time_s, buffer.getvalue(), "jpeg")
-        self._pending[camera] = rgb
-        if len(self._pending) == len(self.CAMERAS):
-            frame = np.hstack([self._pending[name] for name in self.CAMERAS])
-            self._pending.clear()
-            if self._video is None:
-                from rover_sim.video import VideoWriter
-
-                self._video = VideoWriter(self.path, frame.shape[1], frame.shape[0])
-            self._video.append(frame)
-
-    def close(self) -> None:
-        if self._video is not None:
-            self._video.close()
 
 
 def run_metadata(
@@ -392,7 +261,7 @@ def execute(
     observers: list[Any] = []
     recorder = frames = film = None
     if out is not None and record:
-        from rover_sim.telemetry import McapRecorder
+        from rover_sim.records.recorder import McapRecorder
 
         metadata = run_metadata(
             config,
@@ -403,7 +272,8 @@ def execute(
         callbacks.append(recorder)
         observers.append(recorder)
         if config.render and config.mode == "physics":
-            from rover_sim.render import FrameRecorder
+            from rover_sim.records.film import RunFilm
+            from rover_sim.records.render import FrameRecorder
 
             film = RunFilm(out / "video.mp4", recorder)
             frames = FrameRecorder(
@@ -413,8 +283,8 @@ def execute(
             observers.append(frames)
     mover = None
     if config.mode == "physics":
-        from rover_sim.controller import ControllerParams
-        from rover_sim.physics import PhysicsMover, PhysicsOptions
+        from rover_sim.sim.controller import ControllerParams
+        from rover_sim.sim.physics import PhysicsMover, PhysicsOptions
 
         controller = ControllerParams(
             **({} if config.speed_limit_m_s is None else {"speed_limit_m_s": config.speed_limit_m_s})
@@ -454,7 +324,7 @@ def execute(
         prediction = _prediction_arrays(terrain, result)
         write_npz_atomic(out / "prediction.npz", **prediction)
         if config.render and record:
-            from rover_sim.figures import run_figures
+            from rover_sim.records.figures import run_figures
 
             track = None if recorder is None else recorder.track_xy
             run_figures(

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from terrains.atomic import atomic_path
+from rover_sim.files import atomic_path
 
 __all__ = ["run_figures", "grid_image", "FIGURE_NAMES", "new_figure", "save_figure"]
 

@@ -3,7 +3,7 @@
 GL backends. MuJoCo renders through OpenGL, and which OpenGL it uses is fixed once per
 process: when ``mujoco`` is first imported it reads ``MUJOCO_GL`` and binds PyOpenGL to
 that platform, and MuJoCo's own loader reads the same variable. This module, like
-`rover_sim.scene`, defaults it to ``egl`` (headless; Mesa's llvmpipe renders on the CPU
+`rover_sim.sim.scene`, defaults it to ``egl`` (headless; Mesa's llvmpipe renders on the CPU
 where there is no GPU). Switching to OSMesa inside a running process is not possible, so
 the fallback works in two steps: `make_renderer` tries the process's backend; if that
 fails it probes the other backend (``egl`` <-> ``osmesa``) in a fresh Python process,
@@ -11,12 +11,12 @@ where the choice is still open, and raises `RenderingUnavailable` with one line 
 either which setting works here (``set MUJOCO_GL=osmesa``) or, when neither works, what to
 install. Set ``MUJOCO_GL`` in the environment before starting to pick a backend.
 
-Frames. `FrameRecorder` watches the physics (`rover_sim.physics.PhysicsObserver`) and the
+Frames. `FrameRecorder` watches the physics (`rover_sim.sim.physics.PhysicsObserver`) and the
 episode (`rover_sim.episode.EpisodeCallback`). It renders in simulated time: a frame every
 ``1 / fps`` simulated seconds, never every physics step, from each of its cameras. Into
 each frame it draws the path driven so far, the planned waypoints, the leg in progress,
 and the samples as spheres coloured like the terrain's science texture. Frames go to one
-`rover_sim.video.VideoWriter` per camera and to an optional ``on_frame`` callback.
+`rover_sim.records.video.VideoWriter` per camera and to an optional ``on_frame`` callback.
 Grid mode has no physics, hence no simulated time and no rover to film: the recorder
 renders nothing there and writes no video.
 
@@ -51,10 +51,11 @@ import numpy as np  # noqa: E402
 
 from rover_sim.episode import EpisodeCallback, EpisodeResult, Sample  # noqa: E402
 from rover_sim.errors import UserError  # noqa: E402
-from rover_sim.scene import Scene, science_colours  # noqa: E402
-from rover_sim.video import DEFAULT_PLAYBACK_FPS, VideoWriter  # noqa: E402
+from rover_sim.records.video import DEFAULT_PLAYBACK_FPS, VideoWriter  # noqa: E402
+from rover_sim.sim.scene import Scene  # noqa: E402
 from strategies.base import Grid  # noqa: E402
 from terrains.base import Terrain  # noqa: E402
+from terrains.colours import science_colours, science_range  # noqa: E402
 
 __all__ = [
     "BACKENDS",
@@ -280,7 +281,7 @@ class FrameRecorder(EpisodeCallback):
 
     Args:
         video_dir: folder for one ``<camera>.mp4`` per camera (created); None for no files.
-        cameras: names of cameras in the scene's model (`rover_sim.scene`: ``chase``, ``overhead``).
+        cameras: names of cameras in the scene's model (`rover_sim.sim.scene`: ``chase``, ``overhead``).
         fps: frames per simulated second.
         playback_fps: frames per second when the video plays; ``playback_fps / fps`` is the
             time-lapse factor (10 / 2: five times faster than simulated time).
@@ -410,7 +411,7 @@ class FrameRecorder(EpisodeCallback):
         self._chassis = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "chassis")
         self._ride_height_m = float(scene.rover.ride_height_m)
         self._rover_length_m = float(scene.rover.wheelbase_m + 2 * scene.rover.wheel_radius_m)
-        self._value_range = _science_range(scene.terrain)
+        self._value_range = science_range(scene.terrain)
 
     def _capture(self, slots: int) -> None:
         """Render every camera once and fill ``slots`` frame times with the result."""
@@ -485,9 +486,8 @@ class FrameRecorder(EpisodeCallback):
         sample_r = max(0.06, 4.5 * px)
         if self._samples:
             low, high = self._value_range
-            values = np.clip([value for _, value in self._samples], low, high)
-            # The terrain texture spans [low, high]; including both ends keeps the colour scale.
-            colours = science_colours(np.concatenate([[low, high], values]))[2:]
+            values = np.array([value for _, value in self._samples])
+            colours = science_colours(values, value_range=(low, high))  # the texture's own scale
             for (xy, _), rgb in zip(self._samples, colours, strict=True):
                 ground = self._ground(xy, 0.0, radius_m=1.4 * sample_r)
                 draw.shape(cylinder, [1.4 * sample_r, 0.004, 0], ground + [0, 0, 0.006], _DISC_RGBA)
@@ -593,14 +593,3 @@ def _metres_per_pixel(camera: Any, point: np.ndarray, height_px: int) -> float:
     distance = float(np.dot(np.asarray(point) - np.asarray(camera.pos), np.asarray(camera.forward)))
     distance = max(distance, float(camera.frustum_near))
     return distance * frustum_height / float(camera.frustum_near) / height_px
-
-
-def _science_range(terrain: Terrain) -> tuple[float, float]:
-    """The science values the terrain texture's colour scale spans, sampled as `rover_sim.scene` does."""
-    elevation = terrain.elevation
-    step = max(1, max(elevation.shape) // 1024)
-    grid = np.stack(np.meshgrid(elevation.x_m[::step], elevation.y_m[::step]), axis=-1)
-    values = terrain.science_at(grid)
-    if not np.isfinite(values).any():
-        return 0.0, 1.0
-    return float(np.nanmin(values)), float(np.nanmax(values))

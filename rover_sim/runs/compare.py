@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from rover_sim.errors import UserError
-from rover_sim.run import RunConfig, execute, write_json_atomic
-from rover_sim.tables import markdown_table, strategy_label, summarise
+from rover_sim.files import write_json_atomic
+from rover_sim.records.tables import markdown_table, strategy_label, summarise
+from rover_sim.runs.options import RunConfig
+from rover_sim.runs.run import execute
 
 __all__ = ["compare"]
 
@@ -72,7 +74,7 @@ def compare(
     )
     write_json_atomic(out / "comparison.json", {"rows": rows})
     if base.render:
-        from rover_sim.figures import comparison_figure
+        from rover_sim.records.figures import comparison_figure
 
         comparison_figure(documents, labels, out / "comparison.png")
     return rows, text

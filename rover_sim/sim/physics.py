@@ -20,15 +20,14 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from rover_sim.controller import ControllerParams, drive_command, wheel_commands
 from rover_sim.episode import Move
-from rover_sim.rover import SOJOURNER, STEER_NAMES, WHEEL_NAMES, RoverSpec
-from rover_sim.scene import DEFAULT_TIMESTEP_S, Scene, build_scene
+from rover_sim.sim.controller import ControllerParams, drive_command, wheel_commands
+from rover_sim.sim.rover import SOJOURNER, STEER_NAMES, WHEEL_NAMES, RoverSpec
+from rover_sim.sim.scene import Scene, build_scene
+from rover_sim.sim.timing import DEFAULT_TIMESTEP_S
 from terrains.base import Terrain
 
-__all__ = ["PhysicsOptions", "PhysicsMover", "PhysicsObserver", "FAULTS", "physical_metrics"]
-
-FAULTS = ("stuck", "timeout", "tip_over", "unstable")
+__all__ = ["PhysicsOptions", "PhysicsMover", "PhysicsObserver"]
 #: Steering error (rad) below which the drive wheels may turn.
 STEER_READY_RAD = 0.15
 #: Tilt below which a pose counts as good enough to recover to.
@@ -287,29 +286,3 @@ class PhysicsMover:
     def _warning_count(self) -> int:
         counts = self._warning_numbers.tolist()
         return sum([counts[w] for w in _BAD_WARNINGS])
-
-
-def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) -> dict[str, Any]:
-    """The physical metrics of a run from its legs' records (one per sample, in order)."""
-    cumulative = {
-        key: np.cumsum([leg[source] for leg in legs]).tolist()
-        for key, source in (
-            ("physical_distance_m", "distance_m"),
-            ("wheel_distance_m", "wheel_distance_m"),
-            ("drive_time_s", "drive_time_s"),
-            ("energy_j", "energy_j"),
-        )
-    }
-    total_path = cumulative["physical_distance_m"][-1] if legs else 0.0
-    total_wheel = cumulative["wheel_distance_m"][-1] if legs else 0.0
-    failed = {reason: sum(leg["fault"] == reason for leg in legs) for reason in FAULTS}
-    return {
-        **cumulative,
-        "slip": None if total_wheel <= 0 else 1.0 - total_path / total_wheel,
-        "failed_legs": failed,
-        "waypoints_reached": sum(leg["fault"] is None and leg["reached"] for leg in legs) / max(len(legs), 1),
-        "max_tilt_deg": max((leg["max_tilt_deg"] for leg in legs), default=0.0),
-        "physical_distance_m_at_convergence": None
-        if convergence_index is None
-        else cumulative["physical_distance_m"][convergence_index],
-    }

@@ -1,13 +1,25 @@
-"""The paper's grid-abstract metrics (Eqs. 1, 10-14)."""
+"""The paper's grid-abstract metrics (Eqs. 1, 10-14), and the physical ones summed over legs."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Convergence", "rms_error", "settling_convergence", "cumulative_path_length", "min_location_error"]
+__all__ = [
+    "FAULTS",
+    "Convergence",
+    "rms_error",
+    "settling_convergence",
+    "cumulative_path_length",
+    "min_location_error",
+    "physical_metrics",
+]
+
+#: How a leg can fail (a physics mover's outcomes besides reaching its target).
+FAULTS = ("stuck", "timeout", "tip_over", "unstable")
 
 
 def rms_error(prediction: np.ndarray, truth: np.ndarray) -> float:
@@ -77,3 +89,29 @@ def min_location_error(grid_xy: np.ndarray, mean: np.ndarray, true_min_xy: np.nd
     """Distance from the true minimum to the predicted mean's argmin over the grid (Eq. 14)."""
     predicted = np.asarray(grid_xy)[int(np.argmin(mean))]
     return float(np.linalg.norm(predicted - np.asarray(true_min_xy)))
+
+
+def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) -> dict[str, Any]:
+    """The physical metrics of a run from its legs' records (one per sample, in order)."""
+    cumulative = {
+        key: np.cumsum([leg[source] for leg in legs]).tolist()
+        for key, source in (
+            ("physical_distance_m", "distance_m"),
+            ("wheel_distance_m", "wheel_distance_m"),
+            ("drive_time_s", "drive_time_s"),
+            ("energy_j", "energy_j"),
+        )
+    }
+    total_path = cumulative["physical_distance_m"][-1] if legs else 0.0
+    total_wheel = cumulative["wheel_distance_m"][-1] if legs else 0.0
+    failed = {reason: sum(leg["fault"] == reason for leg in legs) for reason in FAULTS}
+    return {
+        **cumulative,
+        "slip": None if total_wheel <= 0 else 1.0 - total_path / total_wheel,
+        "failed_legs": failed,
+        "waypoints_reached": sum(leg["fault"] is None and leg["reached"] for leg in legs) / max(len(legs), 1),
+        "max_tilt_deg": max((leg["max_tilt_deg"] for leg in legs), default=0.0),
+        "physical_distance_m_at_convergence": None
+        if convergence_index is None
+        else cumulative["physical_distance_m"][convergence_index],
+    }

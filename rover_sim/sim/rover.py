@@ -3,7 +3,7 @@
 Sojourner (Mars Pathfinder, 1997), the published figures this model follows:
 10.6 kg, 65 cm long, 48 cm wide, 30 cm tall, six 13 cm wheels on a rocker-bogie
 suspension, each wheel driven. Its top speed was 1 cm/s; our default speed limit is
-higher (see `rover_sim.controller`) so that simulated campaigns stay short, and is an
+higher (see `rover_sim.sim.controller`) so that simulated campaigns stay short, and is an
 option. Like Sojourner, the four corner wheels steer, so the rover turns on the spot
 without skidding (a skid-steer rover this long for its width cannot turn on a slope).
 

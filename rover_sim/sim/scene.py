@@ -16,18 +16,13 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from rover_sim.rover import SOJOURNER, RoverSpec, add_rover
+from rover_sim.sim.rover import SOJOURNER, RoverSpec, add_rover
+from rover_sim.sim.timing import DEFAULT_TIMESTEP_S
 from terrains.base import Terrain
-from terrains.mesh import science_colours
+from terrains.colours import range_step, science_colours, science_range
 
-__all__ = ["Scene", "build_scene", "DEFAULT_TIMESTEP_S", "MAX_TIMESTEP_S"]
+__all__ = ["Scene", "build_scene"]
 
-#: Physics step (s). Doubling it moves a run's stops by millimetres but changes its wheel
-#: slip and motor energy by several per cent (`scripts/bench_physics.py` measures this).
-DEFAULT_TIMESTEP_S = 0.005
-#: Largest step accepted: the contacts' default time constant (20 ms) needs at least two
-#: steps per time constant to stay a soft spring-damper rather than a clamped one.
-MAX_TIMESTEP_S = 0.01
 #: Solid depth below the lowest terrain point, so nothing falls through thin regions.
 HFIELD_BASE_M = 1.0
 #: Height range given to a flat heightfield (MuJoCo needs a positive size_z).
@@ -129,8 +124,9 @@ def build_scene(
 
     # Terrain coloured by the science field, sampled on the elevation grid (north up in the image).
     science = terrain.science_at(np.stack(np.meshgrid(elevation.x_m, elevation.y_m), axis=-1))
-    step = max(1, max(rows, cols) // 1024)
-    texture = (science_colours(science[::step, ::step])[::-1] * 255).astype(np.uint8)
+    step = range_step((rows, cols))
+    colours = science_colours(science[::step, ::step], value_range=science_range(terrain))
+    texture = (colours[::-1] * 255).astype(np.uint8)
     root.asset.add("texture", name="science", type="2d", file=mjcf.Asset(_png(texture), ".png"))
     root.asset.add("material", name="terrain", texture="science", texrepeat=[1, 1], texuniform=False)
     root.asset.add(

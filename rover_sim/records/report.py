@@ -1,6 +1,6 @@
 """Reports from a run's telemetry: read ``run.mcap`` back and rebuild its metrics.
 
-`read_run` reads a file written by `rover_sim.telemetry.McapRecorder`, finished or not: a
+`read_run` reads a file written by `rover_sim.records.recorder.McapRecorder`, finished or not: a
 run that was killed leaves a file without a summary section, cut off somewhere in a chunk,
 and it is read up to the last complete chunk (the recorder closes one after every sample).
 `metrics_from_log` recomputes the grid and physical metrics from what was read, the same
@@ -22,8 +22,13 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import CRCValidationError
 
-from rover_sim.metrics import cumulative_path_length, min_location_error, settling_convergence
-from rover_sim.telemetry import (
+from rover_sim.episode.metrics import (
+    cumulative_path_length,
+    min_location_error,
+    physical_metrics,
+    settling_convergence,
+)
+from rover_sim.records.schemas import (
     FAULTS_TOPIC,
     GRID_TOPIC,
     MEAN_TOPIC,
@@ -278,8 +283,6 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
     legs = [s["leg"] for s in samples]
     if legs and all(leg is not None for leg in legs):
         # Imported here: physics brings in MuJoCo, which grid-mode reports do not need.
-        from rover_sim.physics import physical_metrics
-
         physical = physical_metrics(legs, index)
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
@@ -315,8 +318,8 @@ def write_report(run_dir: str | Path) -> tuple[Path, RunLog, dict[str, Any]]:
         UserError: there is no readable log in ``run_dir``.
     """
     from rover_sim.errors import UserError
-    from rover_sim.figures import run_figures
-    from rover_sim.run import write_json_atomic
+    from rover_sim.files import write_json_atomic
+    from rover_sim.records.figures import run_figures
 
     run_dir = Path(run_dir)
     path = run_dir / "run.mcap"

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from models.base import Model
-from rover_sim.metrics import (
+from rover_sim.episode.metrics import (
     Convergence,
     cumulative_path_length,
     min_location_error,
@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 #: How a fit is done when not by ``model.fit(X, y)`` itself: called with (model, X, y), it
-#: fits the model and returns the seconds to charge to that fit (`rover_sim.lockstep`).
+#: fits the model and returns the seconds to charge to that fit (`rover_sim.episode.lockstep`).
 Fitter = Callable[[Model, np.ndarray, np.ndarray], float]
 
 #: Samples taken before the first model fit (the paper's seeding).

@@ -32,9 +32,15 @@ from typing import Any
 import numpy as np
 
 from rover_sim.errors import UserError
-from rover_sim.figures import new_figure, save_figure
-from rover_sim.tables import environment_label, finite_values, markdown_table, strategy_label, summarise
-from terrains.atomic import atomic_path
+from rover_sim.files import atomic_path
+from rover_sim.records.figures import new_figure, save_figure
+from rover_sim.records.tables import (
+    environment_label,
+    finite_values,
+    markdown_table,
+    strategy_label,
+    summarise,
+)
 
 __all__ = ["load_results", "write_campaign_report", "PAPER_ORDER"]
 

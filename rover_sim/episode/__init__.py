@@ -1,0 +1,23 @@
+"""The episode loop and its metrics: what one exploration run computes, with no physics.
+
+`loop` is the loop itself (fit, predict, score, propose, move, measure) and the `Mover`
+interface that a way of moving implements; `metrics` holds the pure metric functions;
+`lockstep` batches several episodes' model fits. Nothing here imports MuJoCo: the
+physics mover lives one layer up, in `rover_sim.sim`, and plugs in as a `Mover`.
+"""
+
+from rover_sim.episode.loop import (
+    DEFAULT_SEED_SAMPLES,
+    EpisodeCallback,
+    EpisodeResult,
+    Fitter,
+    GridMover,
+    Move,
+    Mover,
+    Sample,
+    grid_of,
+    run_episode,
+)
+
+__all__ = ["DEFAULT_SEED_SAMPLES", "EpisodeCallback", "EpisodeResult", "Fitter", "GridMover", "Move",
+           "Mover", "Sample", "grid_of", "run_episode"]  # fmt: skip

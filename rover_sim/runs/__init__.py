@@ -1,0 +1,7 @@
+"""Orchestration: run options, one run into a folder, comparisons and campaigns.
+
+`options` defines every run option once (name, type, unit, default, range, help), and
+the CLI flags, the checks, the campaign keys and the docs table are derived from it;
+`run` turns a `RunConfig` into a run folder; `compare` and `campaign` run many.
+A new run option goes in `options`, and its use where the run is assembled in `run`.
+"""

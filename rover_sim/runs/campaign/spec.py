@@ -1,0 +1,234 @@
+"""The campaign file: terrains x models x strategies x seeds and the run options they share.
+
+A campaign file names what to combine, and the run options every trial shares::
+
+    mode = "grid"
+    samples = 40
+    terrains = ["parabola", "townsend"]
+    models = ["gp"]
+    seeds = [0, 1, 2]
+
+    [[strategies]]
+    name = "snake"
+
+    [[strategies]]
+    name = "active"
+    horizon = "nn"
+
+A terrain entry can also be a table with its own label, noise and terrain options::
+
+    terrains = ["parabola", { name = "parabola", label = "parabola-noisy", noise_variance = 0.02 }]
+
+`load_campaign` turns the file into `Trial` values, checking every name, option and count
+before anything runs; `select` keeps the ones ``--only`` asks for.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rover_sim.errors import UserError
+from rover_sim.runs.options import RunConfig, campaign_keys, campaign_value
+
+__all__ = ["FILTER_KEYS", "Trial", "load_campaign", "select", "terrain_key"]
+
+#: Keys of the campaign file's own structure; its other keys are run options
+#: (`rover_sim.runs.options.campaign_keys`), shared by every trial.
+STRUCTURE_KEYS = {"name", "terrains", "models", "seeds", "strategies", "model_options", "terrain_options"}
+#: Keys of a ``[[strategies]]`` entry besides the run options it sets (``horizon``, ``stride``).
+STRATEGY_ENTRY_KEYS = {"name", "options", "label"}
+TERRAIN_KEYS = {"name", "label", "noise_variance", "options"}
+#: What ``--only KEY=V1,V2`` can select on.
+FILTER_KEYS = ("terrains", "models", "strategies", "seeds")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One run of a campaign: an identifier, the run's configuration, and the labels that
+    name its place in the campaign (environment, model, strategy, seed)."""
+
+    id: str
+    config: RunConfig
+    environment: str = ""
+    strategy_label: str = ""
+
+    def matches(self, selection: dict[str, set[str]]) -> bool:
+        """Whether this trial is in ``selection`` (see `select`)."""
+        values = {"terrains": self.environment, "models": self.config.model,
+                  "strategies": self.strategy_label, "seeds": str(self.config.seed)}  # fmt: skip
+        return all(values[key] in wanted for key, wanted in selection.items())
+
+
+def select(trials: list[Trial], only: list[str]) -> list[Trial]:
+    """The trials that ``--only KEY=V1,V2`` filters keep (all of them when ``only`` is empty).
+
+    KEY is one of terrains (the entry's label), models, strategies (the entry's label) or
+    seeds; several filters all apply.
+    """
+    selection: dict[str, set[str]] = {}
+    for item in only:
+        key, sep, values = item.partition("=")
+        if not sep or key not in FILTER_KEYS or not values:
+            raise UserError(f"--only takes KEY=V1,V2 with KEY one of {', '.join(FILTER_KEYS)}, got {item!r}")
+        selection[key] = {v.strip() for v in values.split(",") if v.strip()}
+    chosen = [trial for trial in trials if trial.matches(selection)]
+    if trials and not chosen:
+        raise UserError(f"--only {' '.join(only)} selects none of the campaign's {len(trials)} trials")
+    return chosen
+
+
+def _list(document: dict[str, Any], key: str, kind: type | tuple[type, ...], path: Path) -> list[Any]:
+    value = document.get(key)
+    if not isinstance(value, list) or not value:
+        raise UserError(f"{path}: {key!r} must be a non-empty list, got {value!r}")
+    for item in value:
+        if not isinstance(item, kind) or isinstance(item, bool):
+            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+            raise UserError(f"{path}: every entry of {key!r} must be a {names}, got {item!r}")
+    return value
+
+
+def _terrain_entry(
+    entry: str | dict[str, Any], path: Path
+) -> tuple[str, str, dict[str, Any], dict[str, Any]]:
+    """(label, terrain name, terrain options, run settings) for one entry of ``terrains``."""
+    if isinstance(entry, str):
+        return entry, entry, {}, {}
+    extra = sorted(set(entry) - TERRAIN_KEYS)
+    if extra:
+        raise UserError(
+            f"{path}: unknown terrain key {extra[0]!r}; accepted: {', '.join(sorted(TERRAIN_KEYS))}"
+        )
+    name = entry.get("name")
+    if not isinstance(name, str):
+        raise UserError(f"{path}: every terrain table needs a name, got {entry!r}")
+    options = entry.get("options", {})
+    if not isinstance(options, dict):
+        raise UserError(f"{path}: terrain {name!r}: 'options' must be a table, got {options!r}")
+    settings: dict[str, Any] = {}
+    if "noise_variance" in entry:
+        noise = campaign_keys("top")["noise_variance"]
+        settings["noise_variance"] = campaign_value(
+            noise, entry["noise_variance"], f"{path}: terrain {name!r}"
+        )
+    label = entry.get("label", name)
+    if not isinstance(label, str) or not label:
+        raise UserError(f"{path}: terrain {name!r}: label must be a non-empty string, got {label!r}")
+    return label, name, dict(options), settings
+
+
+def load_campaign(path: str | Path) -> list[Trial]:
+    """The trials a campaign file describes, in a fixed order.
+
+    Raises:
+        UserError: the file is missing, not TOML, or has unknown keys or bad values.
+    """
+    path = Path(path)
+    try:
+        document = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"campaign file {str(path)!r} does not exist") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise UserError(f"campaign file {str(path)!r} cannot be read: {error}") from None
+    except tomllib.TOMLDecodeError as error:
+        raise UserError(f"campaign file {str(path)!r} is not valid TOML: {error}") from None
+    shared_options = campaign_keys("top")
+    top_keys = STRUCTURE_KEYS | set(shared_options)
+    unknown = sorted(set(document) - top_keys)
+    if unknown:
+        raise UserError(f"{path}: unknown key {unknown[0]!r}; accepted: {', '.join(sorted(top_keys))}")
+    terrains = [_terrain_entry(entry, path) for entry in _list(document, "terrains", (str, dict), path)]
+    if len({label for label, *_ in terrains}) != len(terrains):
+        raise UserError(f"{path}: two terrains share a label; give one a 'label'")
+    models = _list(document, "models", str, path)
+    seeds = _list(document, "seeds", int, path)
+    if any(seed < 0 for seed in seeds):
+        raise UserError(f"{path}: seeds must be >= 0, got {seeds}")
+    strategies = _list(document, "strategies", dict, path)
+    shared = {
+        key: campaign_value(run_option, document[key], str(path))
+        for key, run_option in shared_options.items()
+        if key in document
+    }
+    for key in ("model_options", "terrain_options"):
+        if key in document and not isinstance(document[key], dict):
+            raise UserError(f"{path}: {key!r} must be a table, got {document[key]!r}")
+    trials = []
+    labels = set()
+    entry_options = campaign_keys("strategy")
+    entry_keys = STRATEGY_ENTRY_KEYS | set(entry_options)
+    for entry in strategies:
+        extra = sorted(set(entry) - entry_keys)
+        if extra:
+            raise UserError(
+                f"{path}: unknown strategy key {extra[0]!r}; accepted: {', '.join(sorted(entry_keys))}"
+            )
+        if not isinstance(entry.get("name"), str):
+            raise UserError(f"{path}: every [[strategies]] entry needs a name, got {entry!r}")
+        settings_of_entry = {
+            key: campaign_value(run_option, entry[key], f"{path}: strategy {entry['name']!r}")
+            for key, run_option in entry_options.items()
+            if key in entry
+        }
+        label = entry.get("label") or "-".join(
+            str(part)
+            for part in (entry["name"].rpartition(":")[2], entry.get("horizon"), entry.get("stride"))
+            if part
+        )
+        if label in labels:
+            raise UserError(f"{path}: two strategies are both labelled {label!r}; give one a 'label'")
+        labels.add(label)
+        for environment, terrain, terrain_options, settings in terrains:
+            for model in models:
+                for seed in seeds:
+                    config = RunConfig(
+                        terrain=terrain,
+                        model=model,
+                        strategy=entry["name"],
+                        strategy_options=dict(entry.get("options", {})),
+                        seed=seed,
+                        model_options=dict(document.get("model_options", {}).get(model, {})),
+                        terrain_options={
+                            **document.get("terrain_options", {}).get(terrain, {}),
+                            **terrain_options,
+                        },
+                        **{**shared, **settings_of_entry, **settings},
+                    )
+                    try:
+                        config.validate()
+                    except UserError as error:
+                        raise UserError(f"{path}: {error}") from None
+                    name = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{environment}-{model}-{label}-seed{seed}")
+                    trials.append(Trial(name, config, environment, label))
+    _preflight(trials, path)
+    return trials
+
+
+def terrain_key(config: RunConfig) -> str:
+    """Trials with equal keys run on equal terrains."""
+    return json.dumps(
+        [config.terrain, config.terrain_options, config.world_scale], sort_keys=True, default=str
+    )
+
+
+def _preflight(trials: list[Trial], path: Path) -> None:
+    """Build every trial's terrain, strategy and model once, so that a bad name, option or
+    sample count is an error now rather than a failed trial hours into the campaign."""
+    from rover_sim.errors import USER_ERRORS
+    from rover_sim.runs.run import build_parts, load_terrain
+
+    terrains: dict[str, Any] = {}
+    for trial in trials:
+        config = trial.config
+        key = terrain_key(config)
+        try:
+            if key not in terrains:
+                terrains[key] = load_terrain(config)
+            build_parts(config, terrains[key])
+        except USER_ERRORS as error:
+            raise UserError(f"{path}: trial {trial.id}: {error}") from None
