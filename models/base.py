@@ -25,9 +25,6 @@ class Model(ABC):
     same predictions.
     """
 
-    #: Registry name, for records.
-    name: str = "model"
-
     @abstractmethod
     def fit(self, X: np.ndarray, y: np.ndarray) -> None:
         """Fit to (n, d) float64 inputs and (n,) float64 targets."""

@@ -436,8 +436,6 @@ class BNNModel(Model):
     training MSE under that step's dropout masks plus the L2 term at the final weights.
     """
 
-    name = "bnn"
-
     def __init__(
         self,
         *,

@@ -248,8 +248,6 @@ class GPModel(Model):
     ("warm", "cold" or "adam").
     """
 
-    name = "gp"
-
     def __init__(
         self,
         *,

@@ -140,21 +140,24 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    import models
-    import strategies
-    import terrains
+    from rover_sim.registry import KINDS
+    from rover_sim.runs.options import run_options
 
-    for title, descriptions in (
-        ("terrains", terrains.DESCRIPTIONS),
-        ("models", models.DESCRIPTIONS),
-        ("strategies", strategies.DESCRIPTIONS),
-    ):
-        print(f"{title}:")
-        width = max(map(len, descriptions))
-        for name, text in descriptions.items():
-            print(f"  {name:<{width}}  {text}")
+    plural = {"terrain": "terrains", "model": "models", "strategy": "strategies", "rover": "rovers"}
+    for kind, registry in KINDS.items():
+        plugins = registry.plugins()
+        print(f"{plural[kind]}:")
+        width = max(map(len, plugins))
+        for name, plugin in plugins.items():
+            print(f"  {name:<{width}}  {plugin.description}")
     print("terrain from files: --dem DEM.tif [--science FIELD.tif]")
-    print("user plugins: --strategy path/to/file.py:Class or package.module:Class (also for --model)")
+    print(
+        "plugins: any KIND also takes package.module:NAME or path/to/file.py:NAME; installed packages add "
+        "names through the entry-point groups " + ", ".join(r.group for r in KINDS.values())
+    )
+    print(
+        f"check a plugin: rover-sim check KIND SPEC; run options ({len(run_options())}): rover-sim run --help"
+    )
     return 0
 
 
@@ -302,6 +305,22 @@ def _terrain_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check(args: argparse.Namespace) -> int:
+    from rover_sim.runs.options import parse_key_values
+    from rover_sim.testing import check_plugin
+
+    problems = check_plugin(args.kind, args.spec, parse_key_values(args.option))
+    for problem in problems:
+        print(f"{args.kind} {args.spec}: {problem}")
+    if problems:
+        print(
+            f"{len(problems)} problem{'s' if len(problems) > 1 else ''}: {args.kind} {args.spec!r} breaks the contract"
+        )
+        return 1
+    print(f"ok: {args.kind} {args.spec!r} passes the {args.kind} contract checks")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rover-sim",
@@ -373,6 +392,21 @@ def _parser() -> argparse.ArgumentParser:
         help="a run folder (`rover-sim run`), or a campaign's or comparison's --out folder",
     )
     report.set_defaults(handler=_report)
+    check = commands.add_parser(
+        "check", help="run a terrain, model, strategy or rover plugin through the contract checks"
+    )
+    check.add_argument("kind", metavar="KIND", help="terrain, model, strategy or rover")
+    check.add_argument(
+        "spec", metavar="SPEC", help="a registered name, package.module:NAME or path/to/file.py:NAME"
+    )
+    check.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an option to build it with (repeatable)",
+    )
+    check.set_defaults(handler=_check)
     terrain = commands.add_parser("terrain", help="terrain tools")
     terrain_commands = terrain.add_subparsers(dest="terrain_command", required=True, metavar="COMMAND")
     export = terrain_commands.add_parser(

@@ -1,8 +1,17 @@
-"""Resolve terrain, model and strategy names to objects.
+"""Plugins by name: one registry shape for terrains, models, strategies and rovers.
 
-Each package keeps a registry of ``"module:attribute"`` strings, so listing names imports
-nothing. Models and strategies may also be given as ``package.module:Class`` or as
-``path/to/file.py:Class`` for a user plugin.
+Each kind has a `Registry` of names, each naming a ``"module:attribute"`` target that is
+imported only when used, so listing names imports nothing heavy. Names come from three
+places, in this order:
+
+- the built-ins, declared once in each package (``terrains.BUILTINS`` and so on);
+- installed packages, through Python entry points in the group ``rover_sim.terrains``,
+  ``rover_sim.models``, ``rover_sim.strategies`` or ``rover_sim.rovers``, as pytest and
+  Gymnasium find their plugins (the entry point's name is the plugin's name);
+- `register` calls, from a user's own code.
+
+Anywhere a name is taken, ``package.module:attribute`` and ``path/to/file.py:attribute``
+also work, without registering. An unknown name is an error that lists the valid ones.
 """
 
 from __future__ import annotations
@@ -13,6 +22,8 @@ import importlib.util
 import inspect
 import sys
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -22,13 +33,119 @@ import terrains
 from rover_sim.errors import USER_ERRORS, UserError
 
 __all__ = [
+    "KINDS",
+    "Plugin",
+    "Registry",
+    "registry",
+    "register",
     "resolve",
     "build",
     "make_terrain",
     "make_model",
     "make_strategy",
     "accepted_options",
+    "options_of",
 ]
+
+#: The rover presets built in, as the other packages declare theirs (``terrains.BUILTINS``).
+ROVER_BUILTINS: dict[str, tuple[str, str]] = {
+    "sojourner": (
+        "rover_sim.sim.rover:SOJOURNER",
+        "six-wheeled rocker-bogie sized like NASA's Sojourner: 10.6 kg, 13 cm wheels, corner steering",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Plugin:
+    """One registered name.
+
+    Attributes:
+        name: what users type (``--strategy NAME``).
+        target: ``"module:attribute"``, or the object itself (a `register` call may pass one).
+        description: one line for ``rover-sim list``.
+        source: "built-in", "entry point (DISTRIBUTION)" or "registered".
+    """
+
+    name: str
+    target: str | Any
+    description: str
+    source: str
+
+    def load(self, kind: str) -> Any:
+        """The object the target names (imported now)."""
+        if not isinstance(self.target, str):
+            return self.target
+        module_name, _, attribute = self.target.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except Exception as error:  # noqa: BLE001 - a broken plugin is reported, not a crash
+            raise UserError(
+                f"{kind} {self.name!r} ({self.source}) cannot be imported from {module_name!r}: "
+                f"{type(error).__name__}: {error}"
+            ) from error
+        return _attribute(module, attribute, f"{kind} {self.name!r} ({self.source}) module {module_name!r}")
+
+
+class Registry:
+    """The names of one kind of plugin (see the module docstring)."""
+
+    def __init__(self, kind: str, group: str, builtins: Mapping[str, tuple[str, str]]) -> None:
+        self.kind = kind
+        self.group = group
+        self._builtins = {
+            name: Plugin(name, target, description, "built-in")
+            for name, (target, description) in builtins.items()
+        }
+        self._registered: dict[str, Plugin] = {}
+        self._installed: dict[str, Plugin] | None = None
+
+    def _entry_points(self) -> dict[str, Plugin]:
+        if self._installed is None:
+            found = {}
+            for point in metadata.entry_points(group=self.group):
+                where = f"entry point of {point.dist.name}" if point.dist is not None else "entry point"
+                found[point.name] = Plugin(point.name, point.value, f"{point.value} ({where})", where)
+            self._installed = found
+        return self._installed
+
+    def plugins(self) -> dict[str, Plugin]:
+        """Every name: built-ins, then installed entry points, then `register` calls."""
+        found = dict(self._builtins)
+        for name, plugin in {**self._entry_points(), **self._registered}.items():
+            found.setdefault(name, plugin)  # a built-in name keeps its built-in meaning
+        return found
+
+    def names(self) -> list[str]:
+        return list(self.plugins())
+
+    def register(self, name: str, target: str | Any, description: str = "") -> None:
+        """Add ``name`` for ``target`` (``"module:attribute"`` or the object itself).
+
+        Raises:
+            UserError: the name is malformed or already taken.
+        """
+        if not isinstance(name, str) or not name or ":" in name or "/" in name or name != name.strip():
+            raise UserError(f"{self.kind} name {name!r} must be a non-empty word without ':' or '/'")
+        if name in self.plugins():
+            raise UserError(f"{self.kind} {name!r} is already registered ({self.plugins()[name].source})")
+        if isinstance(target, str) and (":" not in target or not target.rpartition(":")[2].isidentifier()):
+            raise UserError(f"{self.kind} {name!r}: target {target!r} is not of the form module:attribute")
+        if not description:
+            doc = "" if isinstance(target, str) else (inspect.getdoc(target) or "")
+            description = doc.splitlines()[0] if doc else (target if isinstance(target, str) else name)
+        self._registered[name] = Plugin(name, target, description, "registered")
+
+    def unregister(self, name: str) -> None:
+        """Remove a name added by `register` (tests, notebooks)."""
+        self._registered.pop(name, None)
+
+    def resolve(self, spec: str) -> Any:
+        """The object ``spec`` names: a registered name, ``module:attr`` or ``file.py:attr``."""
+        plugins = self.plugins()
+        if spec in plugins:
+            return plugins[spec].load(self.kind)
+        return _resolve_path(spec, sorted(plugins), self.kind)
 
 
 def _load_file(path_text: str, attribute: str, kind: str) -> Any:
@@ -63,15 +180,13 @@ def _attribute(module: Any, attribute: str, where: str) -> Any:
         ) from None
 
 
-def resolve(spec: str, registry: Mapping[str, str], kind: str, *, plugins: bool = True) -> Any:
-    """The object that ``spec`` names: a registry name, ``module:attr`` or ``file.py:attr``."""
-    if spec in registry:
-        module_name, attribute = registry[spec].split(":")
-        return getattr(importlib.import_module(module_name), attribute)
-    names = ", ".join(sorted(registry))
-    if not plugins or ":" not in spec:
-        extra = " or module:Class or path/to/file.py:Class" if plugins else ""
-        raise UserError(f"unknown {kind} {spec!r}; expected one of {names}{extra}")
+def _resolve_path(spec: str, known: list[str], kind: str) -> Any:
+    """The object ``spec`` names as ``module:attr`` or ``file.py:attr``; else an unknown name."""
+    names = ", ".join(known)
+    if not isinstance(spec, str) or ":" not in spec:
+        raise UserError(
+            f"unknown {kind} {spec!r}; expected one of {names} or module:Class or path/to/file.py:Class"
+        )
     location, _, attribute = spec.rpartition(":")
     if not location or not attribute.isidentifier():
         raise UserError(f"{kind} {spec!r} is not of the form module:Class or path/to/file.py:Class")
@@ -129,24 +244,73 @@ def build(
         raise UserError(f"{kind} {spec!r} rejected its options {dict(options)}: {error}") from error
 
 
-def make_terrain(name: str, **options: Any) -> terrains.Terrain:
-    """A registered terrain, built with keyword options."""
-    factory = resolve(name, terrains.REGISTRY, "terrain", plugins=False)
-    return build(factory, options, "terrain", name)
+#: Every kind of plugin, by the word users and errors use.
+KINDS: dict[str, Registry] = {
+    "terrain": Registry("terrain", "rover_sim.terrains", terrains.BUILTINS),
+    "model": Registry("model", "rover_sim.models", models.BUILTINS),
+    "strategy": Registry("strategy", "rover_sim.strategies", strategies.BUILTINS),
+    "rover": Registry("rover", "rover_sim.rovers", ROVER_BUILTINS),
+}
+
+
+def registry(kind: str) -> Registry:
+    """The `Registry` of ``kind`` (terrain, model, strategy or rover)."""
+    if kind not in KINDS:
+        raise UserError(f"unknown plugin kind {kind!r}; expected one of {', '.join(KINDS)}")
+    return KINDS[kind]
+
+
+def register(kind: str, name: str, target: str | Any, description: str = "") -> None:
+    """Make ``name`` usable wherever a ``kind`` is named (``--strategy NAME``, campaign files).
+
+    ``target`` is ``"module:attribute"`` (imported when first used) or the object itself: a
+    terrain function, a model or strategy class, a rover preset (`rover_sim.sim.rover.RoverSpec`).
+    """
+    registry(kind).register(name, target, description)
+
+
+def resolve(spec: str, kind: str) -> Any:
+    """The object ``spec`` names among the ``kind`` plugins (see `Registry.resolve`)."""
+    return registry(kind).resolve(spec)
+
+
+def make_terrain(spec: str, **options: Any) -> terrains.Terrain:
+    """A terrain by name or plugin spec, built with keyword options."""
+    factory = resolve(spec, "terrain")
+    terrain = build(factory, options, "terrain", spec)
+    if not isinstance(terrain, terrains.Terrain):
+        raise UserError(f"terrain {spec!r} returned {type(terrain).__name__}, not a terrains.Terrain")
+    return terrain
 
 
 def make_model(spec: str, *, seed: int, **options: Any) -> models.Model:
-    """A model by registry name or plugin spec, seeded."""
-    factory = resolve(spec, models.REGISTRY, "model")
-    return build(factory, options, "model", spec, offered={"seed": seed})
+    """A model by name or plugin spec, seeded."""
+    factory = resolve(spec, "model")
+    model = build(factory, options, "model", spec, offered={"seed": seed})
+    missing = [m for m in ("fit", "predict") if not callable(getattr(model, m, None))]
+    if missing:
+        raise UserError(f"model {spec!r} must define fit(X, y) and predict(X); it lacks {', '.join(missing)}")
+    return model
 
 
 def make_strategy(
     spec: str, *, offered: Mapping[str, Any] | None = None, **options: Any
 ) -> strategies.Strategy:
-    """A strategy by registry name or plugin spec. ``offered`` options go only where accepted."""
-    factory = resolve(spec, strategies.REGISTRY, "strategy")
+    """A strategy by name or plugin spec. ``offered`` options go only where accepted."""
+    factory = resolve(spec, "strategy")
     strategy = build(factory, options, "strategy", spec, offered=offered)
     if not callable(getattr(strategy, "propose", None)) or not callable(getattr(strategy, "reset", None)):
         raise UserError(f"strategy {spec!r} must define reset(grid, start, rng) and propose(observation)")
     return strategy
+
+
+def options_of(plugin: Any) -> dict[str, Any]:
+    """A model's or strategy's ``options()`` for the run's records; {} where it has none.
+
+    The contract asks only for ``fit``/``predict`` (models) and ``reset``/``propose``
+    (strategies); ``options`` is optional.
+    """
+    method = getattr(plugin, "options", None)
+    if not callable(method):
+        return {}
+    return dict(method())

@@ -7,16 +7,20 @@ resolves them, and also loads user strategies given as ``package.module:Class`` 
 
 from strategies.base import Grid, Observation, Strategy, StrategyError
 
-REGISTRY: dict[str, str] = {
-    "snake": "strategies.science_blind:Snake",
-    "spiral": "strategies.science_blind:Spiral",
-    "active": "strategies.active:ActiveLearner",
+#: Built-in strategy plugins: name -> ("module:attribute", one line for `rover-sim list`).
+BUILTINS: dict[str, tuple[str, str]] = {
+    "snake": (
+        "strategies.science_blind:Snake",
+        "science-blind boustrophedon, every d_sample-th cell (option: stride)",
+    ),
+    "spiral": (
+        "strategies.science_blind:Spiral",
+        "science-blind spiral from the centre outwards, every d_sample-th cell (option: stride)",
+    ),
+    "active": (
+        "strategies.active:ActiveLearner",
+        "active learner: step toward the largest variance in the horizon (option: horizon nn|local|global)",
+    ),
 }
 
-DESCRIPTIONS: dict[str, str] = {
-    "snake": "science-blind boustrophedon, every d_sample-th cell (option: stride)",
-    "spiral": "science-blind spiral from the centre outwards, every d_sample-th cell (option: stride)",
-    "active": "active learner: step toward the largest variance in the horizon (option: horizon nn|local|global)",
-}
-
-__all__ = ["REGISTRY", "DESCRIPTIONS", "Grid", "Observation", "Strategy", "StrategyError"]
+__all__ = ["BUILTINS", "Grid", "Observation", "Strategy", "StrategyError"]

@@ -34,8 +34,6 @@ class ActiveLearner(Strategy):
     so a rover that stopped off-centre plans from where it really is.
     """
 
-    name = "active"
-
     def __init__(self, *, horizon: str = "local") -> None:
         if horizon not in HORIZON_RADIUS_CELLS:
             raise StrategyError(

@@ -109,9 +109,6 @@ class Strategy(ABC):
     keyword arguments; all randomness comes from the generator given to ``reset``.
     """
 
-    #: Registry name, for records.
-    name: str = "strategy"
-
     def reset(self, grid: Grid, start_xy_m: np.ndarray, rng: np.random.Generator) -> None:
         """Start a run on ``grid`` with the rover at ``start_xy_m`` (2,)."""
         self.grid = grid

@@ -102,16 +102,12 @@ class _PathStrategy(Strategy):
 class Snake(_PathStrategy):
     """Boustrophedon rows from the south-west corner, sampling every ``stride``-th cell."""
 
-    name = "snake"
-
     def _path(self, rows: int, cols: int) -> list[tuple[int, int]]:
         return snake_path(rows, cols)
 
 
 class Spiral(_PathStrategy):
     """Spiral from the centre outwards, sampling every ``stride``-th cell."""
-
-    name = "spiral"
 
     def _path(self, rows: int, cols: int) -> list[tuple[int, int]]:
         return spiral_path(rows, cols)

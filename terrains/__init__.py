@@ -6,18 +6,24 @@ nothing heavy; `rover_sim.registry` resolves them.
 
 from terrains.base import Raster, Terrain, TerrainError, terrain_from_rasters
 
-REGISTRY: dict[str, str] = {
-    "parabola": "terrains.analytic:parabola",
-    "townsend": "terrains.analytic:townsend",
-    "lunar-3km": "terrains.lunar:lunar_3km",
-    "lunar-6km": "terrains.lunar:lunar_6km",
+#: Built-in terrain plugins: name -> ("module:attribute", one line for `rover-sim list`).
+BUILTINS: dict[str, tuple[str, str]] = {
+    "parabola": (
+        "terrains.analytic:parabola",
+        "y = x1^2 + x2^2 on [-1, 1]^2; 40 m square, 21x21 grid, the terrain is the field",
+    ),
+    "townsend": (
+        "terrains.analytic:townsend",
+        "Townsend function on [-1.75, 1.75]^2; 70 m square, 21x21 grid, the terrain is the field",
+    ),
+    "lunar-3km": (
+        "terrains.lunar:lunar_3km",
+        "generated polar crater swath, 3 km, 13x13 grid at 250 m; hydroxyl-like field",
+    ),
+    "lunar-6km": (
+        "terrains.lunar:lunar_6km",
+        "generated polar crater swath, 6 km, 25x25 grid at 250 m; hydroxyl-like field",
+    ),
 }
 
-DESCRIPTIONS: dict[str, str] = {
-    "parabola": "y = x1^2 + x2^2 on [-1, 1]^2; 40 m square, 21x21 grid, the terrain is the field",
-    "townsend": "Townsend function on [-1.75, 1.75]^2; 70 m square, 21x21 grid, the terrain is the field",
-    "lunar-3km": "generated polar crater swath, 3 km, 13x13 grid at 250 m; hydroxyl-like field",
-    "lunar-6km": "generated polar crater swath, 6 km, 25x25 grid at 250 m; hydroxyl-like field",
-}
-
-__all__ = ["REGISTRY", "DESCRIPTIONS", "Raster", "Terrain", "TerrainError", "terrain_from_rasters"]
+__all__ = ["BUILTINS", "Raster", "Terrain", "TerrainError", "terrain_from_rasters"]

@@ -25,6 +25,7 @@ __all__ = ["EXPORT_FORMATS", "export_terrain", "terrain_mesh"]
 #: File formats `export_terrain` writes. STL stores no colours.
 EXPORT_FORMATS = ("glb", "ply", "stl")
 
+
 def _strided_indices(count: int, stride: int) -> np.ndarray:
     """Every ``stride``-th index of ``range(count)``, always ending on the last one.
 
@@ -99,7 +100,9 @@ def terrain_mesh(terrain: Terrain, *, max_vertices: int = 1_000_000) -> trimesh.
 
     science = terrain.science.sample(vertices[:, :2])
     rgba = np.empty((len(vertices), 4), dtype=np.uint8)
-    rgba[:, :3] = np.round(science_colours(science, value_range=science_range(terrain)) * 255).astype(np.uint8)
+    rgba[:, :3] = np.round(science_colours(science, value_range=science_range(terrain)) * 255).astype(
+        np.uint8
+    )
     rgba[:, 3] = 255
     # process=False: keep the vertices exactly as built (no merging or reordering), so that
     # vertex i is a known raster node.

@@ -27,7 +27,10 @@ PHYSICS = {"mujoco", "dm_control"}
 
 #: rover_sim's layers, lowest first: (name, the modules and packages in it).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("leaves", ("rover_sim", "rover_sim.errors", "rover_sim.files", "rover_sim.colours", "rover_sim.registry")),
+    (
+        "leaves",
+        ("rover_sim", "rover_sim.errors", "rover_sim.files", "rover_sim.colours", "rover_sim.registry"),
+    ),
     ("episode", ("rover_sim.episode",)),
     ("simulation", ("rover_sim.sim",)),
     ("records", ("rover_sim.records",)),
@@ -119,7 +122,9 @@ def test_mujoco_stays_in_the_simulation_and_the_renderer():
         level = layer_of(_module_name(path))
         names = {name.split(".")[0] for name in _imported_modules(path)}
         if names & PHYSICS:
-            assert LAYERS[level][0] in MUJOCO_LAYERS, f"{path.relative_to(ROOT)} imports {sorted(names & PHYSICS)}"
+            assert LAYERS[level][0] in MUJOCO_LAYERS, (
+                f"{path.relative_to(ROOT)} imports {sorted(names & PHYSICS)}"
+            )
 
 
 def test_the_layer_check_sees_an_upward_import(tmp_path):
@@ -136,7 +141,9 @@ def test_the_layer_check_sees_an_upward_import(tmp_path):
 
 def _modules_loaded_by(statement: str) -> set[str]:
     code = f"import sys; {statement}; print(' '.join(sorted(sys.modules)))"
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
+    )
     return set(result.stdout.split())
 
 

@@ -42,7 +42,7 @@ def test_list_names_every_registered_thing():
 
     result = rover_sim("list")
     assert result.returncode == 0
-    for name in [*terrains.REGISTRY, *models.REGISTRY, *strategies.REGISTRY]:
+    for name in [*terrains.BUILTINS, *models.BUILTINS, *strategies.BUILTINS]:
         assert re.search(rf"^\s+{re.escape(name)}\s", result.stdout, re.M), name
 
 

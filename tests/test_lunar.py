@@ -212,5 +212,5 @@ def test_registry_names_the_builders():
     import importlib
 
     for name, function in (("lunar-3km", lunar_3km), ("lunar-6km", lunar_6km)):
-        module_name, attribute = terrains.REGISTRY[name].split(":")
+        module_name, attribute = terrains.BUILTINS[name][0].split(":")
         assert getattr(importlib.import_module(module_name), attribute) is function

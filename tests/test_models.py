@@ -32,7 +32,7 @@ TRAINED: dict[str, dict[str, object]] = {
 
 
 def model_class(name: str) -> type[Model]:
-    module_name, attribute = models.REGISTRY[name].split(":")
+    module_name, attribute = models.BUILTINS[name][0].split(":")
     return getattr(importlib.import_module(module_name), attribute)
 
 
@@ -56,21 +56,19 @@ FAR = np.array(
     [[3.0, 3.0], [-3.0, 3.0], [3.0, -3.0], [-3.0, -3.0], [3.0, 0.0], [0.0, 3.0], [-3.0, 0.0], [0.0, -3.0]]
 )
 
-NAMES = sorted(models.REGISTRY)
+NAMES = sorted(models.BUILTINS)
 
 
 # -- registry -----------------------------------------------------------------------------
 
 
 def test_registry_describes_every_model() -> None:
-    assert set(models.DESCRIPTIONS) == set(models.REGISTRY)
+    assert all(description for _, description in models.BUILTINS.values())
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_entry_point_is_a_model_with_its_name(name: str) -> None:
-    cls = model_class(name)
-    assert issubclass(cls, Model)
-    assert cls.name == name
+def test_entry_point_is_a_model(name: str) -> None:
+    assert issubclass(model_class(name), Model)
 
 
 def test_importing_models_imports_no_torch() -> None:

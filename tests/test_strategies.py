@@ -22,7 +22,7 @@ def _run(terrain, name, options, seed=0, samples=60):
 
 
 def test_every_registered_strategy_is_covered():
-    assert {name for name, _ in STRATEGY_CASES} == set(strategies.REGISTRY)
+    assert {name for name, _ in STRATEGY_CASES} == set(strategies.BUILTINS)
 
 
 @pytest.mark.parametrize(("name", "options"), STRATEGY_CASES)

@@ -12,7 +12,7 @@ from rover_sim.registry import make_terrain
 from terrains.base import Raster, TerrainError
 
 
-@pytest.fixture(scope="module", params=sorted(terrains.REGISTRY))
+@pytest.fixture(scope="module", params=sorted(terrains.BUILTINS))
 def terrain(request):
     return make_terrain(request.param)
 

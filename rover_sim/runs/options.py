@@ -296,6 +296,13 @@ class RunConfig:
         low=1,
     )
     # -- physics
+    rover: str = option(
+        "sojourner",
+        help="rover preset: a name (see `rover-sim list`), module:NAME or file.py:NAME",
+        flag="--rover",
+        group="physics",
+        physics_only=True,
+    )
     speed_limit_m_s: float | None = option(
         help="rover top speed (default: the controller's, 0.2 m/s)",
         flag="--speed-limit",
@@ -469,7 +476,7 @@ def check_options(config: Any) -> None:
         if spec.needs and getattr(config, spec.needs) is None:
             needed = next(o for o in all_options if o.name == spec.needs)
             raise UserError(f"{run_option.label} needs {needed.label}")
-    physics = [o for o in all_options if o.spec.physics_only and getattr(config, o.name) is not None]
+    physics = [o for o in all_options if o.spec.physics_only and getattr(config, o.name) != o.default]
     if config.mode != "physics" and physics:
         names = ", ".join(o.spec.flag or o.name for o in physics)
         raise UserError(f"{names} apply to --mode physics only; this run is --mode {config.mode}")

@@ -22,8 +22,9 @@ from rover_sim.episode import (
 from rover_sim.episode.metrics import physical_metrics
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_npz_atomic
-from rover_sim.registry import build, make_model, make_strategy, make_terrain
+from rover_sim.registry import build, make_model, make_strategy, make_terrain, options_of
 from rover_sim.runs.options import RunConfig
+from rover_sim.sim.rover import make_rover
 from rover_sim.sim.timing import DEFAULT_TIMESTEP_S
 from terrains.base import Terrain
 
@@ -230,6 +231,8 @@ def build_parts(config: RunConfig, terrain: Terrain) -> tuple[int, Any, Any]:
         config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
     )
     model = make_model(config.model, seed=config.seed, **config.model_options)
+    if config.mode == "physics":
+        make_rover(config.rover)  # a bad rover name is an error now, before the run starts
     return samples, strategy, model
 
 
@@ -265,8 +268,8 @@ def execute(
 
         metadata = run_metadata(
             config,
-            model_options=dict(model.options()),
-            strategy_options=dict(strategy.options()) if hasattr(strategy, "options") else {},
+            model_options=options_of(model),
+            strategy_options=options_of(strategy),
         )
         recorder = McapRecorder(out / "run.mcap", metadata=metadata)
         callbacks.append(recorder)
@@ -294,7 +297,7 @@ def execute(
             gravity_m_s2=config.gravity_m_s2,
             timestep_s=mover_timestep(config),
         )
-        mover = PhysicsMover(options=options, observers=observers)
+        mover = PhysicsMover(options=options, observers=observers, rover=make_rover(config.rover))
     try:
         result = run_episode(
             terrain,
@@ -317,8 +320,8 @@ def execute(
         config,
         terrain,
         result,
-        model_options=dict(model.options()),
-        strategy_options=dict(strategy.options()) if hasattr(strategy, "options") else {},
+        model_options=options_of(model),
+        strategy_options=options_of(strategy),
     )
     if out is not None:
         prediction = _prediction_arrays(terrain, result)

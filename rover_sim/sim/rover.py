@@ -15,7 +15,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["RoverSpec", "SOJOURNER", "add_rover", "WHEEL_NAMES"]
+from rover_sim.errors import UserError
+from rover_sim.registry import resolve
+
+__all__ = ["RoverSpec", "SOJOURNER", "add_rover", "make_rover", "WHEEL_NAMES"]
 
 WHEEL_NAMES = ("front_left", "middle_left", "rear_left", "front_right", "middle_right", "rear_right")
 #: Wheels with a steering joint; their actuators follow the six drives, in this order.
@@ -219,3 +222,14 @@ def add_rover(root, spec: RoverSpec = SOJOURNER):  # type: ignore[no-untyped-def
     root.sensor.add("gyro", name="gyro", site="imu")
     root.sensor.add("accelerometer", name="accelerometer", site="imu")
     return chassis
+
+
+def make_rover(spec: str) -> RoverSpec:
+    """A rover preset (`rover_sim.sim.rover.RoverSpec`) by name or plugin spec; a target
+    that is a function is called with no arguments to make the preset."""
+    rover = resolve(spec, "rover")
+    if callable(rover) and not isinstance(rover, RoverSpec):
+        rover = rover()
+    if not isinstance(rover, RoverSpec):
+        raise UserError(f"rover {spec!r} is {type(rover).__name__}, not a rover_sim.sim.rover.RoverSpec")
+    return rover

@@ -44,7 +44,6 @@ def lockstep_groups(trials: list[Trial], size: int) -> list[list[Trial]]:
     fits several networks at once are split into as few groups as ``size`` allows, of
     nearly equal sizes; every other trial is a group of its own.
     """
-    import models
     from rover_sim.episode.lockstep import fits_together
     from rover_sim.registry import resolve
 
@@ -55,7 +54,7 @@ def lockstep_groups(trials: list[Trial], size: int) -> list[list[Trial]]:
         key = f"alone-{number}"
         if size > 1 and not (config.render and config.mode == "physics"):
             with contextlib.suppress(Exception):  # an unresolvable model runs alone and fails there
-                if fits_together(resolve(config.model, models.REGISTRY, "model")):
+                if fits_together(resolve(config.model, "model")):
                     key = json.dumps(
                         [config.model, config.model_options, trial.environment], sort_keys=True, default=str
                     )
