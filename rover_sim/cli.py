@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import errno
 import sys
 import time
@@ -20,7 +21,7 @@ def _add_run_options(parser: argparse.ArgumentParser, *, single: bool = True) ->
     """Every run option's flag (`rover_sim.runs.options`), and the output flags."""
     from rover_sim.runs.options import add_flags
 
-    add_flags(parser, exclude=() if single else ("model", "strategy", "seed"))
+    add_flags(parser, exclude=() if single else ("model", "strategy", "seed", "render"))
     output = parser.add_argument_group("output")
     output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     output.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -176,18 +177,35 @@ def _compare(args: argparse.Namespace) -> int:
         if not text.isdigit():
             raise UserError(f"--seeds takes whole numbers >= 0, got {text!r}")
         seeds.append(int(text))
-    _, table = compare(
-        _config(args),
-        strategies=_list_of(args.strategies, "strategies"),
-        models=_list_of(args.models, "models"),
-        seeds=seeds,
-        out=Path(args.out),
-        overwrite=args.overwrite,
-        quiet=args.quiet,
-    )
+    out = Path(args.out)
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    config = _config(args)
+    config = dataclasses.replace(config, render=args.render)
+    try:
+        _, table, outcome = compare(
+            config,
+            strategies=_list_of(args.strategies, "strategies"),
+            models=_list_of(args.models, "models"),
+            seeds=seeds,
+            out=out,
+            overwrite=args.overwrite,
+            quiet=args.quiet,
+            workers=args.workers,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"rover-sim: comparison interrupted; finished trials are in {out / 'trials'}; "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
     print(table)
-    print(f"comparison: {Path(args.out) / 'comparison.md'}")
-    return 0
+    failed = outcome["failed"] + outcome["earlier_failed"]
+    if failed:
+        print(f"{len(failed)} trials failed (see {out / 'trials'}/*.failed.json): {', '.join(failed)}")
+    print(f"comparison: {out / 'comparison.md'}, {out / 'comparison.png'}; trials: {out / 'trials'}")
+    return 1 if failed else 0
 
 
 def _campaign(args: argparse.Namespace) -> int:
@@ -350,6 +368,12 @@ def _parser() -> argparse.ArgumentParser:
     comparison.add_argument("--models", default="gp", help="comma-separated model names (default gp)")
     comparison.add_argument("--seeds", default="0", help="comma-separated seeds (default 0)")
     _add_run_options(comparison, single=False)
+    comparison.add_argument(
+        "--render",
+        action="store_true",
+        help="give every trial its video, camera images and figures (off: rendered physics trials take long)",
+    )
+    comparison.add_argument("--workers", type=int, help="worker processes (default: one per core)")
     comparison.add_argument("--out", required=True, metavar="DIR")
     comparison.set_defaults(handler=_compare)
     campaign = commands.add_parser(

@@ -8,13 +8,16 @@ files on the way in.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = [
+    "GRAVITY_M_S2",
     "Raster",
+    "fill_holes",
     "Terrain",
     "TerrainError",
     "lattice_axis",
@@ -27,6 +30,54 @@ __all__ = [
 
 class TerrainError(ValueError):
     """A terrain could not be built from the given data or options (a user mistake)."""
+
+
+#: Surface gravity of the bodies a terrain may lie on, m/s^2 (NASA planetary fact sheets:
+#: Moon 1.62, Mars 3.71, Earth 9.81 standard gravity rounded).
+GRAVITY_M_S2: dict[str, float] = {"moon": 1.62, "mars": 3.71, "earth": 9.81}
+
+#: Smoothing passes of `fill_holes` at each level of its pyramid.
+FILL_PASSES = 40
+
+
+def fill_holes(values: np.ndarray) -> np.ndarray:
+    """``values`` (rows, cols) with every NaN replaced by a smooth surface from the data
+    around it; data values are kept exactly.
+
+    The fill approximates the membrane (Laplace) interpolation that MATLAB's
+    ``regionfill`` solves exactly: each missing node ends near the mean of its four
+    neighbours, so a hole is bridged by the smoothest surface that meets its edges, with
+    no new pits or peaks. It is computed coarse to fine: the raster is halved (2x2 means
+    of the nodes with data) until a level has no hole, each level's fill seeds the next
+    finer one, and `FILL_PASSES` Jacobi passes over the missing nodes smooth it there.
+    A hole of any size thus costs a few passes per level, not thousands.
+
+    Raises:
+        TerrainError: no value at all has data.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    missing = ~np.isfinite(values)
+    if not missing.any():
+        return values.copy()
+    if missing.all():
+        raise TerrainError("a raster with no data at all cannot be filled")
+    rows, cols = values.shape
+    if min(rows, cols) < 2:
+        seed = np.full_like(values, float(np.nanmean(values)))  # the coarsest level: the mean
+    else:
+        # The next coarser level: means of 2x2 blocks (padded with NaN), ignoring gaps.
+        padded = np.full((rows + rows % 2, cols + cols % 2), np.nan)
+        padded[:rows, :cols] = values
+        blocks = padded.reshape(padded.shape[0] // 2, 2, padded.shape[1] // 2, 2)
+        counts = np.isfinite(blocks).sum(axis=(1, 3))
+        coarse = np.where(counts > 0, np.nansum(blocks, axis=(1, 3)) / np.maximum(counts, 1), np.nan)
+        seed = np.repeat(np.repeat(fill_holes(coarse), 2, axis=0), 2, axis=1)[:rows, :cols]
+    filled = np.where(missing, seed, values)
+    for _ in range(FILL_PASSES):
+        edged = np.pad(filled, 1, mode="edge")
+        neighbours = (edged[:-2, 1:-1] + edged[2:, 1:-1] + edged[1:-1, :-2] + edged[1:-1, 2:]) / 4
+        filled = np.where(missing, neighbours, values)
+    return filled
 
 
 @dataclass(frozen=True)
@@ -120,6 +171,18 @@ class Raster:
             # a valid node into a gap whenever a neighbouring node has no data.
             out = out + np.where(weight > 0, z[rows_at, cols_at] * weight, 0.0)
         return np.where(inside, out, np.nan)
+
+    @property
+    def missing(self) -> np.ndarray:
+        """(rows, cols) bool: nodes without data."""
+        return np.isnan(self.values)
+
+    def filled(self) -> Raster:
+        """This raster with its holes filled smoothly from their edges (`fill_holes`): a
+        surface to drive on; `missing` of the original still says where data lacked."""
+        if not self.missing.any():
+            return self
+        return Raster(fill_holes(self.values), self.x0_m, self.y0_m, self.dx_m, self.dy_m)
 
     def crop(self, x_min: float, x_max: float, y_min: float, y_max: float) -> Raster:
         """The smallest sub-raster whose nodes cover [x_min, x_max] x [y_min, y_max]."""
@@ -227,8 +290,19 @@ class Terrain:
         return float(x.min()), float(x.max()), float(y.min()), float(y.max())
 
     def height_at(self, xy: np.ndarray) -> np.ndarray:
-        """Driving-surface height (metres) at (..., 2) positions; NaN off the map."""
+        """Measured elevation (metres) at (..., 2) positions; NaN off the map or in a data hole."""
         return self.elevation.sample(xy)
+
+    @functools.cached_property
+    def driving_surface(self) -> Raster:
+        """The elevation with its holes filled smoothly from their edges (`Raster.filled`):
+        the ground the rover drives on. Where the data lacked stays unknown in `elevation`
+        (`height_at`), for the planner, the metrics and the figures."""
+        return self.elevation.filled()
+
+    def ground_at(self, xy: np.ndarray) -> np.ndarray:
+        """Height (metres) of the ground the rover drives on at (..., 2) positions; NaN off the map."""
+        return self.driving_surface.sample(xy)
 
     def science_at(self, xy: np.ndarray) -> np.ndarray:
         """Noiseless science value at (..., 2) positions; NaN off the map or in gaps."""

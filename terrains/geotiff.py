@@ -12,7 +12,7 @@ its centre, so a PixelIsArea tiepoint at a corner maps to a node half a pixel in
 
 The paper's original data used these conventions: a 5 m Shoemaker DEM stored as int16
 half-metres with nodata 32767 and no scale tag (read it with ``scale=0.5``), and a 250 m
-LAMP on/off-ratio map as float32 with nodata -9999. `write_crater_geotiffs` writes the
+LAMP on/off-ratio map as float32 with nodata -9999. `terrains.lunar.write_crater_geotiffs` writes the
 generated crater the same way.
 """
 
@@ -30,6 +30,7 @@ import tifffile
 
 from terrains.atomic import atomic_path
 from terrains.base import (
+    GRAVITY_M_S2,
     Raster,
     Terrain,
     TerrainError,
@@ -38,9 +39,8 @@ from terrains.base import (
     swath_centre_m,
     terrain_from_rasters,
 )
-from terrains.lunar import LUNAR_GRAVITY_M_S2, generate_crater_rasters
 
-__all__ = ["read_geotiff", "write_geotiff", "write_crater_geotiffs", "terrain_from_geotiff"]
+__all__ = ["read_geotiff", "write_geotiff", "write_raster_pair", "terrain_from_geotiff"]
 
 MODEL_PIXEL_SCALE_TAG = 33550
 MODEL_TIEPOINT_TAG = 33922
@@ -186,43 +186,6 @@ def _format_number(value: float) -> str:
     if math.isnan(value):
         return "nan"
     return str(int(value)) if value.is_integer() and abs(value) < 2**53 else repr(value)
-
-
-def write_crater_geotiffs(
-    folder: str | os.PathLike[str],
-    *,
-    swath_m: float,
-    seed: int,
-    dem_resolution_m: float = 5.0,
-    science_resolution_m: float = 250.0,
-    scale_tags: bool = False,
-) -> tuple[Path, Path]:
-    """Write the generated crater (`terrains.lunar`) in the original files' conventions.
-
-    The DEM is int16 half-metres (metres = stored * 0.5) with nodata 32767 and, like the
-    original, no scale tag unless ``scale_tags``; the LAMP-like ratio is float32 with
-    nodata -9999. Read them back with
-    ``terrain_from_geotiff(dem, science, dem_scale=0.5, dem_nodata=32767)``.
-
-    Returns:
-        (dem_path, science_path) inside ``folder`` (created if missing).
-    """
-    elevation, science = generate_crater_rasters(
-        swath_m=swath_m,
-        seed=seed,
-        dem_resolution_m=dem_resolution_m,
-        science_resolution_m=science_resolution_m,
-    )
-    stem = f"crater_{swath_m:g}m_seed{seed}"
-    return write_raster_pair(
-        folder,
-        elevation,
-        science,
-        dem_name=f"{stem}_dem_{dem_resolution_m:g}m.tif",
-        science_name=f"{stem}_lamp_{science_resolution_m:g}m.tif",
-        original_conventions=True,
-        scale_tags=scale_tags,
-    )
 
 
 def write_raster_pair(
@@ -549,7 +512,8 @@ def terrain_from_geotiff(
     metres_per_unit: float = 1000.0,
     science_blind_stride: int = 2,
     default_samples: int | None = None,
-    gravity_m_s2: float = LUNAR_GRAVITY_M_S2,
+    body: str = "moon",
+    gravity_m_s2: float | None = None,
     name: str | None = None,
     field_name: str | None = None,
     field_units: str | None = None,
@@ -570,15 +534,23 @@ def terrain_from_geotiff(
             such that fits in the overlap around the centre, at most 6000 m.
         spacing_m: grid spacing, metres. Default: the science pixel size; without a
             science raster, the larger of 250 m and 10 DEM pixels.
-        metres_per_unit, science_blind_stride, default_samples, gravity_m_s2: as in
+        metres_per_unit, science_blind_stride, default_samples: as in
             `terrains.base.Terrain`; default_samples defaults to half the grid.
+        body: the body the DEM maps, which sets gravity (`terrains.base.GRAVITY_M_S2`:
+            moon, mars or earth). A GeoTIFF does not say; the default is the Moon, the
+            body this simulator is built for.
+        gravity_m_s2: gravity, m/s^2, overriding the body's.
         name, field_name, field_units: labels; defaults name the files.
     Raises:
         TerrainError: unreadable files, rasters that do not overlap, a grid under 3x3,
             no cell with data, or bad options.
     """
     metres_per_unit = positive_number("metres_per_unit", metres_per_unit)
-    gravity_m_s2 = positive_number("gravity_m_s2", gravity_m_s2)
+    if body not in GRAVITY_M_S2:
+        raise TerrainError(f"unknown body {body!r}; expected one of {', '.join(GRAVITY_M_S2)}")
+    gravity_m_s2 = positive_number(
+        "gravity_m_s2", GRAVITY_M_S2[body] if gravity_m_s2 is None else gravity_m_s2
+    )
     if isinstance(science_blind_stride, bool) or not isinstance(science_blind_stride, (int, np.integer)):
         raise TerrainError(f"science_blind_stride must be a positive integer, got {science_blind_stride!r}")
     if science_blind_stride < 1:
@@ -615,8 +587,10 @@ def terrain_from_geotiff(
     centre_x, centre_y = swath_centre_m(elevation, science, labels=labels)
     if swath_m is None:
         room_m = min(centre_x - x_min, x_max - centre_x, centre_y - y_min, y_max - centre_y)
-        # A hair of tolerance: an overlap edge that is a lattice node still counts.
-        half_cells = int(math.floor(max(room_m, 0.0) / spacing_m + 1e-9))
+        # Keep one spacing of driving surface beyond the outermost cells, as the analytic
+        # terrains do: a rover sent to an edge cell must not drive off the data. A hair of
+        # tolerance: an overlap edge that is a lattice node still counts.
+        half_cells = int(math.floor(max(room_m - spacing_m, 0.0) / spacing_m + 1e-9))
         half_cells = min(half_cells, int(math.floor(DEFAULT_MAX_SWATH_M / (2 * spacing_m) + 1e-9)))
         if half_cells < 1:
             raise TerrainError(

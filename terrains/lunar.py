@@ -28,11 +28,21 @@ seed changes the small craters, the roughness and the science noise.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from terrains.base import Raster, Terrain, TerrainError, positive_number, swath_centre_m, terrain_from_rasters
+from terrains.base import (
+    GRAVITY_M_S2,
+    Raster,
+    Terrain,
+    TerrainError,
+    positive_number,
+    swath_centre_m,
+    terrain_from_rasters,
+)
 
 __all__ = [
     "CraterLayers",
@@ -40,13 +50,14 @@ __all__ = [
     "generate_crater_rasters",
     "lunar_3km",
     "lunar_6km",
+    "write_crater_geotiffs",
     "FIELD_NAME",
     "FIELD_UNITS",
 ]
 
 FIELD_NAME = "LAMP on/off ratio"
 FIELD_UNITS = "ratio"
-LUNAR_GRAVITY_M_S2 = 1.62
+LUNAR_GRAVITY_M_S2 = GRAVITY_M_S2["moon"]
 MOON_RADIUS_M = 1_737_400.0
 METRES_PER_PAPER_UNIT = 1000.0  # the paper's lunar coordinates are kilometres
 
@@ -709,3 +720,42 @@ def _sunlit_fraction(height_m: np.ndarray, points: slice, spacing_m: float) -> n
             np.maximum(horizon, slope, out=horizon)
         lit += np.clip((tan_high - horizon) / (tan_high - tan_low), 0.0, 1.0)
     return lit / SUN_AZIMUTH_COUNT
+
+
+def write_crater_geotiffs(
+    folder: str | os.PathLike[str],
+    *,
+    swath_m: float,
+    seed: int,
+    dem_resolution_m: float = 5.0,
+    science_resolution_m: float = 250.0,
+    scale_tags: bool = False,
+) -> tuple[Path, Path]:
+    """Write the generated crater (`terrains.lunar`) in the original files' conventions.
+
+    The DEM is int16 half-metres (metres = stored * 0.5) with nodata 32767 and, like the
+    original, no scale tag unless ``scale_tags``; the LAMP-like ratio is float32 with
+    nodata -9999. Read them back with
+    ``terrain_from_geotiff(dem, science, dem_scale=0.5, dem_nodata=32767)``.
+
+    Returns:
+        (dem_path, science_path) inside ``folder`` (created if missing).
+    """
+    elevation, science = generate_crater_rasters(
+        swath_m=swath_m,
+        seed=seed,
+        dem_resolution_m=dem_resolution_m,
+        science_resolution_m=science_resolution_m,
+    )
+    stem = f"crater_{swath_m:g}m_seed{seed}"
+    from terrains.geotiff import write_raster_pair  # tifffile, only when writing files
+
+    return write_raster_pair(
+        folder,
+        elevation,
+        science,
+        dem_name=f"{stem}_dem_{dem_resolution_m:g}m.tif",
+        science_name=f"{stem}_lamp_{science_resolution_m:g}m.tif",
+        original_conventions=True,
+        scale_tags=scale_tags,
+    )

@@ -283,7 +283,7 @@ def test_terrain_tables_give_each_environment_its_noise_and_options(tmp_path):
         ("[{ name = 'parabola', colour = 1 }]", "unknown terrain key 'colour'"),
         ("[{ name = 'parabola', noise_variance = 'lots' }]", "'noise_variance' must be a number, got 'lots'"),
         ("['parabola', { name = 'parabola' }]", "share a label"),
-        ("[3]", "must be a str or dict"),
+        ("[3]", "must be a string or table, got 3"),
     ],
 )
 def test_bad_terrain_entries_are_clear_errors(tmp_path, terrains, fragment):

@@ -189,7 +189,8 @@ def test_geotiff_terrain_runs_and_rasters_that_do_not_overlap_are_an_error(tmp_p
     import numpy as np
 
     from terrains.base import Raster
-    from terrains.geotiff import write_crater_geotiffs, write_geotiff
+    from terrains.geotiff import write_geotiff
+    from terrains.lunar import write_crater_geotiffs
 
     dem, science = write_crater_geotiffs(tmp_path, swath_m=3000.0, seed=0)
     out = tmp_path / "run"
@@ -302,7 +303,7 @@ def test_compare_gives_every_strategy_the_same_start_and_noise_and_runs_a_user_p
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "MostUncertainNeighbour" in result.stdout and "SB snake" in result.stdout
-    documents = [json.loads(p.read_text()) for p in sorted(out.glob("*/metrics.json"))]
+    documents = [json.loads(p.read_text()) for p in sorted(out.glob("trials/*/metrics.json"))]
     assert len(documents) == 6
     for seed in (0, 1):
         runs = [d for d in documents if d["seed"] == seed]

@@ -8,8 +8,8 @@ import tifffile
 
 from terrains import geotiff
 from terrains.base import Raster, TerrainError
-from terrains.geotiff import read_geotiff, terrain_from_geotiff, write_crater_geotiffs, write_geotiff
-from terrains.lunar import lunar_3km
+from terrains.geotiff import read_geotiff, terrain_from_geotiff, write_geotiff
+from terrains.lunar import lunar_3km, write_crater_geotiffs
 
 
 def _raster(rows: int = 12, cols: int = 17, *, seed: int = 0, gaps: bool = True) -> Raster:

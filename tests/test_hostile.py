@@ -6,6 +6,7 @@ never in another exception, a hang or a huge allocation.
 
 from __future__ import annotations
 
+import re
 import struct
 from pathlib import Path
 
@@ -239,15 +240,15 @@ def _to_toml(document: dict) -> str:
 @pytest.mark.parametrize(
     ("line", "fragment"),
     [
-        ("samples = -5", "samples"),
-        ("samples = 10000000", "samples"),
-        ("noise_variance = -1.0", "noise"),
-        ("noise_variance = nan", "noise"),
-        ("seed_samples = 0", "seed"),
-        ("world_scale = 0.0", "world scale"),
-        ("speed_limit_m_s = -2.0", "speed"),
-        ("timestep_s = 0.5", "timestep"),
-        ("seeds = [0, 1.5]", "seeds"),
+        ("samples = -5", "'samples' must be >= 1, got -5"),
+        ("samples = 10000000", "samples=10000000 is more than the 441 planning cells"),
+        ("noise_variance = -1.0", "'noise_variance' must be >= 0, got -1.0"),
+        ("noise_variance = nan", "'noise_variance' must be a finite number, got nan"),
+        ("seed_samples = 0", "'seed_samples' must be >= 1, got 0"),
+        ("world_scale = 0.0", "'world_scale' must be in (0, 1], got 0.0"),
+        ("speed_limit_m_s = -2.0", "'speed_limit_m_s' must be > 0 m/s, got -2.0"),
+        ("timestep_s = 0.5", "'timestep_s' must be in (0, 0.01] s, got 0.5"),
+        ("seeds = [0, 1.5]", "every entry of 'seeds' must be a whole number, got 1.5"),
         ("models = ['gpp']", "gpp"),
     ],
 )
@@ -258,7 +259,7 @@ def test_negative_and_absurd_campaign_numbers_name_the_bad_value(tmp_path, line,
     text = "\n".join(ln for ln in VALID_CAMPAIGN.splitlines() if not ln.startswith(f"{key} ="))
     path = tmp_path / "c.toml"
     path.write_text(line + "\n" + text)
-    with pytest.raises(USER_ERRORS, match=fragment):
+    with pytest.raises(USER_ERRORS, match=re.escape(fragment)):
         load_campaign(path)
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -74,11 +72,9 @@ def test_3km_grid_matches_the_paper(terrain_3km):
     assert np.array_equal(t.truth, science.values[np.round(rows).astype(int), np.round(cols).astype(int)])
 
 
-def test_6km_builds_quickly_with_the_paper_grid():
-    start = time.perf_counter()
+def test_6km_has_the_paper_grid_and_a_bounded_raster():
+    # Its build time is a benchmark row (scripts/bench.py), not a test.
     t = lunar_6km()
-    elapsed_s = time.perf_counter() - start
-    assert elapsed_s < 10.0, f"lunar_6km took {elapsed_s:.1f} s"
     assert t.grid_shape == (25, 25)
     assert t.grid_spacing_m == 250.0
     assert t.default_samples == 312

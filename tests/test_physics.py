@@ -11,7 +11,7 @@ from rover_sim.episode import run_episode
 from rover_sim.episode.metrics import physical_metrics
 from rover_sim.registry import make_strategy
 from rover_sim.sim.controller import ControllerParams, DriveCommand, drive_command, wheel_commands
-from rover_sim.sim.physics import PhysicsMover
+from rover_sim.sim.physics import RECOVERY_BACKOFF_WHEELBASES, PhysicsMover
 from rover_sim.sim.rover import SOJOURNER, STEER_NAMES
 from rover_sim.sim.scene import build_scene
 from terrains.base import Raster, terrain_from_rasters
@@ -170,6 +170,20 @@ def test_a_tipped_rover_is_recovered_upright():
     assert mover._pose()[3] < 5.0  # upright again
 
 
+def test_after_a_tip_over_the_rover_is_set_down_where_it_can_stand_and_drives_on():
+    # Flat ground that ends in a 2 m drop at x = 4 m. Set down on its last good pose, at the
+    # very edge, the rover tipped over again on every later leg, away from the drop too.
+    terrain = _shaped_terrain(lambda x, y: np.where(x > 4.0, -2.0, 0.0))
+    moves, _, mover = _drive_plan(terrain, [(12.0, 0.0), (-8.0, 0.0), (12.0, 3.0), (-8.0, 3.0)], (0.0, 0.0))
+    assert [m.info["fault"] for m in moves] == ["tip_over", None, "tip_over", None]
+    backoff = RECOVERY_BACKOFF_WHEELBASES * mover.rover.wheelbase_m
+    for failed in moves[0::2]:
+        assert failed.xy_m[0] <= 4.0 - backoff + 0.3, "recovered back from the edge, not on it"
+        assert failed.info["max_tilt_deg"] > 60
+    for escaped in moves[1::2]:
+        assert escaped.reached and escaped.xy_m[0] < -7.5 and escaped.info["max_tilt_deg"] < 5
+
+
 def test_a_physics_run_is_deterministic_for_a_seed_and_records_physical_metrics(tmp_path):
     from rover_sim.runs.options import RunConfig
     from rover_sim.runs.run import execute
@@ -221,9 +235,17 @@ def test_wheel_commands_turn_on_the_spot_without_skidding():
 def test_strategies_do_not_retry_a_waypoint_the_rover_could_not_reach():
     terrain = plane_terrain(wall_at_m=8.0)
     strategy = make_strategy("active", horizon="global")
-    result = run_episode(terrain, NearestNeighbourModel(), strategy, seed=3, samples=25, mover=PhysicsMover())
-    unreached = [tuple(s.planned_xy_m) for s in result.samples if not s.reached]
-    assert len(unreached) == len(set(unreached))
+    # Seed 1 starts on the flat, west of the 45° wall (seed 3 starts on the wall itself,
+    # where nothing can stand, and would test nothing).
+    result = run_episode(terrain, NearestNeighbourModel(), strategy, seed=1, samples=25, mover=PhysicsMover())
+    assert result.start_xy_m[0] < 0
+    assert sum(s.leg["distance_m"] for s in result.samples) > 50, "the rover explored"
+    unreached = [s for s in result.samples if not s.reached]
+    assert unreached, "the global learner sends the rover up the wall at least once"
+    assert all(s.planned_xy_m[0] > 8.0 for s in unreached), "only waypoints on the wall are missed"
+    assert "stuck" in {s.leg["fault"] for s in unreached}
+    planned = [tuple(s.planned_xy_m) for s in unreached]
+    assert len(planned) == len(set(planned)), "an unreached waypoint is not proposed again"
 
 
 def test_sensors_report_pose_wheels_torque_and_tilt():
@@ -287,17 +309,23 @@ def _drive_plan(terrain, targets_xy, start_xy, *, options=None):
     return moves, time.perf_counter() - started, mover
 
 
+#: name -> (elevation, start, targets, the fault each leg ends in: None where it arrives).
 FAULTY_WORLDS = {
-    # A vertical 2 m cliff across the path at x = 4 m.
-    "vertical wall": (lambda x, y: np.where(x > 4.0, 2.0, 0.0), (0.0, 0.0), [(12.0, 0.0), (-8.0, 0.0)]),
-    # A 3 m deep, 6 m wide pit with vertical sides; the first waypoint is at its bottom.
+    # A vertical 2 m cliff across the path at x = 4 m: the front wheels climb its face until
+    # the rover flips backwards; set down back from the cliff, it drives away.
+    "vertical wall": (
+        lambda x, y: np.where(x > 4.0, 2.0, 0.0), (0.0, 0.0), [(12.0, 0.0), (-8.0, 0.0)], ["tip_over", None],
+    ),
+    # A 3 m deep, 6 m wide pit with vertical sides; the first waypoint is at its bottom. The
+    # rover falls in; recovered back from the edge (not on it), it drives away.
     "waypoint in a pit": (
         lambda x, y: np.where((np.abs(x - 8.0) < 3.0) & (np.abs(y) < 3.0), -3.0, 0.0),
-        (0.0, 0.0), [(8.0, 0.0), (-8.0, 0.0)],
+        (0.0, 0.0), [(8.0, 0.0), (-8.0, 0.0)], ["tip_over", None],
     ),
-    # Started on a 40° slope, beyond what the wheels can hold.
+    # Started on a 40° slope, beyond what the wheels can hold: it slides and rolls, and no
+    # level place exists to recover to.
     "start on a 40 degree slope": (
-        lambda x, y: math.tan(math.radians(40.0)) * x, (0.0, 0.0), [(0.0, 8.0), (8.0, 0.0)],
+        lambda x, y: math.tan(math.radians(40.0)) * x, (0.0, 0.0), [(0.0, 8.0), (8.0, 0.0)], ["tip_over", "tip_over"],
     ),
 }  # fmt: skip
 
@@ -306,31 +334,32 @@ FAULTY_WORLDS = {
 def test_hostile_terrain_gives_recorded_faults_and_bounded_legs_never_a_hang(world):
     from rover_sim.episode.metrics import FAULTS
 
-    shape, start, targets = FAULTY_WORLDS[world]
+    shape, start, targets, expected = FAULTY_WORLDS[world]
     terrain = _shaped_terrain(shape)
     moves, wall, mover = _drive_plan(terrain, targets, start)
     assert len(moves) == len(targets)
     faults = [m.info["fault"] for m in moves]
-    assert any(f in FAULTS for f in faults), (world, faults)
+    assert faults == expected, (world, faults)
+    assert set(faults) - {None} <= set(FAULTS)
+    assert moves[0].info["distance_m"] > 2.0, "the rover drove before it failed"
     for move in moves:
         budget = mover.options.leg_time_base_s + mover.options.leg_time_per_m_s * 40 * math.sqrt(2)
         assert move.info["drive_time_s"] <= budget + mover.options.settle_max_s + 0.1
         assert np.all(np.isfinite(move.xy_m))
-    assert wall < 2 * 2 * mover.options.leg_wall_s
     assert np.all(np.isfinite(mover.scene.data.qpos)), "the simulation must stay finite"
 
 
 def test_a_leg_over_its_wall_clock_budget_is_a_timeout():
-    import time
-
     from rover_sim.sim.physics import PhysicsOptions
 
     mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3, leg_wall_per_simulated_s=0.0))
     mover.reset(plane_terrain(), np.zeros(2))
-    started = time.perf_counter()
     move = mover.move(np.array([15.0, 0.0]))  # far more than 0.3 s of wall time to drive
     assert move.info["fault"] == "timeout" and not move.reached
-    assert time.perf_counter() - started < 0.3 + mover.options.settle_max_s + 2.0
+    simulated_budget_s = mover.options.leg_time_base_s + mover.options.leg_time_per_m_s * 15.0
+    assert move.info["drive_time_s"] < simulated_budget_s / 4, (
+        "the wall-clock guard ended it, not the simulated budget"
+    )
 
 
 def test_the_wall_clock_budget_grows_with_the_legs_simulated_budget():

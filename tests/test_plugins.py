@@ -178,7 +178,8 @@ def test_register_makes_a_name_that_lists_and_resolves():
         with pytest.raises(UserError, match="already registered"):
             register("strategy", "snake", _Zigzag)
         with pytest.raises(
-            UserError, match="unknown strategy .zig.; expected one of active, snake, spiral, zigzag-test or module:Class"
+            UserError,
+            match="unknown strategy .zig.; expected one of active, snake, spiral, zigzag-test or module:Class",
         ):
             make_strategy("zig")
     finally:

@@ -20,6 +20,7 @@ from models.base import Model
 from rover_sim.episode.metrics import (
     Convergence,
     cumulative_path_length,
+    distance_3d,
     min_location_error,
     rms_error,
     settling_convergence,
@@ -118,7 +119,7 @@ class EpisodeResult:
     fit_seconds: list[float | None]
     predict_seconds: list[float | None]
     grid_distance_m: list[float]
-    grid_distance_3d_m: list[float]
+    grid_distance_3d_m: list[float | None]
     convergence: Convergence
     convergence_sample_index: int | None
     min_location_error_m: float | None
@@ -126,6 +127,8 @@ class EpisodeResult:
     final_mean: np.ndarray | None
     final_variance: np.ndarray | None
     wall_seconds: float
+    #: Why a metric is None although the run got that far: {metric: reason}.
+    null_reasons: dict[str, str] = field(default_factory=dict)
 
 
 class EpisodeCallback:
@@ -301,6 +304,7 @@ def run_episode(
     convergence = settling_convergence(fitted)
     visited = np.array([s.xy_m for s in records]).reshape(-1, 2)
     first_fit = len(rms) - len(fitted)
+    distance_3d_m, unknown_height = distance_3d(visited, terrain.height_at(visited))
     result = EpisodeResult(
         samples=records,
         rms=rms,
@@ -308,9 +312,7 @@ def run_episode(
         fit_seconds=fit_seconds,
         predict_seconds=predict_seconds,
         grid_distance_m=cumulative_path_length(visited).tolist(),
-        grid_distance_3d_m=cumulative_path_length(
-            np.column_stack([visited, terrain.height_at(visited)])
-        ).tolist(),
+        grid_distance_3d_m=distance_3d_m,
         convergence=convergence,
         convergence_sample_index=None if convergence.index is None else first_fit + convergence.index,
         min_location_error_m=None
@@ -320,6 +322,7 @@ def run_episode(
         final_mean=mean,
         final_variance=variance,
         wall_seconds=time.perf_counter() - started,
+        null_reasons={} if unknown_height is None else {"grid_distance_3d_m": unknown_height},
     )
     for callback in callbacks:
         callback.on_end(result)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -16,7 +17,14 @@ __all__ = [
     "cumulative_path_length",
     "min_location_error",
     "physical_metrics",
+    "distance_3d",
+    "null_non_finite",
+    "NULL_REASONS_KEY",
 ]
+
+#: The metrics.json key that says why each null metric could not be computed (present only
+#: when one could not): {dotted path: reason}.
+NULL_REASONS_KEY = "null_reasons"
 
 #: How a leg can fail (a physics mover's outcomes besides reaching its target).
 FAULTS = ("stuck", "timeout", "tip_over", "unstable")
@@ -115,3 +123,48 @@ def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) 
         if convergence_index is None
         else cumulative["physical_distance_m"][convergence_index],
     }
+
+
+def distance_3d(xy: np.ndarray, heights: np.ndarray) -> tuple[list[float | None], str | None]:
+    """Cumulative 3D path length through (n, 2) stops at (n,) heights, metres.
+
+    Returns:
+        (lengths, reason): from the first stop whose height is unknown (NaN: a data hole
+        or off the map) on, the lengths are None and ``reason`` says where; else None.
+    """
+    heights = np.asarray(heights, dtype=np.float64)
+    lengths = cumulative_path_length(np.column_stack([np.asarray(xy).reshape(-1, 2), heights])).tolist()
+    unknown = np.flatnonzero(~np.isfinite(heights))
+    if not len(unknown):
+        return lengths, None
+    first = int(unknown[0])
+    x, y = (float(v) for v in np.asarray(xy).reshape(-1, 2)[first])
+    reason = (
+        f"sample {first} stopped at ({x:.1f}, {y:.1f}) m, where the elevation has no data "
+        "(a hole in the DEM or off its edge), so the 3D distance from there on is unknown"
+    )
+    return [*lengths[:first], *([None] * (len(lengths) - first))], reason
+
+
+def null_non_finite(document: dict[str, Any], reasons: dict[str, str] | None = None) -> dict[str, Any]:
+    """``document`` with every NaN or infinite number replaced by None, and the reasons in
+    `NULL_REASONS_KEY`: those given (dotted key paths) and, for any other non-finite value
+    found, that it came out non-finite. So one bad number never costs a run its metrics.
+    """
+    found = dict(reasons or {})
+
+    def clean(value: Any, path: str) -> Any:
+        if isinstance(value, dict):
+            return {k: clean(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{path}[{i}]") for i, v in enumerate(value)]
+        if isinstance(value, float) and not math.isfinite(value):
+            key = path.split("[")[0]
+            found.setdefault(key, f"computed as {value!r} (not a finite number)")
+            return None
+        return value
+
+    cleaned = clean(document, "")
+    if found:
+        cleaned[NULL_REASONS_KEY] = {**cleaned.get(NULL_REASONS_KEY, {}), **found}
+    return cleaned

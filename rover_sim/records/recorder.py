@@ -420,7 +420,7 @@ class McapRecorder(EpisodeCallback):
                 "time_s": time_ns / 1e9,
                 "planned_xy": _xy(planned),
                 "xy": _xy(xy),
-                "height_m": ground,
+                "height_m": self._measured_height(xy),
                 "cell": int(sample.cell),
                 "value": float(sample.value),
                 "truth": float(sample.truth),
@@ -556,6 +556,12 @@ class McapRecorder(EpisodeCallback):
         return self._now_ns
 
     def _ground(self, xy: np.ndarray) -> float | None:
+        """Height of the ground driven on (holes filled), for drawing; None off the map."""
+        height = float(self._terrain.ground_at(np.asarray(xy, dtype=np.float64)))
+        return height if math.isfinite(height) else None
+
+    def _measured_height(self, xy: np.ndarray) -> float | None:
+        """The DEM's elevation (None in a hole or off the map), as the metrics use it."""
         height = float(self._terrain.height_at(np.asarray(xy, dtype=np.float64)))
         return height if math.isfinite(height) else None
 

@@ -528,7 +528,7 @@ class FrameRecorder(EpisodeCallback):
         points = (
             centre + radius_m * np.stack([np.cos(angles), np.sin(angles)], axis=1) if radius_m > 0 else None
         )
-        heights = self._scene.terrain.height_at(
+        heights = self._scene.terrain.ground_at(
             centre[None] if points is None else np.vstack([centre, points])
         )
         z = float(np.nanmax(heights)) if np.isfinite(heights).any() else float(self._scene.hfield_z0_m)

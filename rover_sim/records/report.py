@@ -24,7 +24,9 @@ from mcap.stream_reader import CRCValidationError
 
 from rover_sim.episode.metrics import (
     cumulative_path_length,
+    distance_3d,
     min_location_error,
+    null_non_finite,
     physical_metrics,
     settling_convergence,
 )
@@ -241,7 +243,7 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
     visited = np.array([s["xy"] for s in samples], dtype=np.float64).reshape(-1, 2)
     heights = np.array([np.nan if s["height_m"] is None else s["height_m"] for s in samples])
     grid_distance = cumulative_path_length(visited).tolist()
-    grid_distance_3d = cumulative_path_length(np.column_stack([visited, heights])).tolist()
+    grid_distance_3d, unknown_height = distance_3d(visited, heights)
     # Convergence exactly as the loop computes it: over the fitted part of the curve.
     fitted = [e for e in rms if e is not None]
     settled = settling_convergence(fitted)
@@ -282,11 +284,10 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
     )
     legs = [s["leg"] for s in samples]
     if legs and all(leg is not None for leg in legs):
-        # Imported here: physics brings in MuJoCo, which grid-mode reports do not need.
         physical = physical_metrics(legs, index)
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
-    return document
+    return null_non_finite(document, {} if unknown_height is None else {"grid_distance_3d_m": unknown_height})
 
 
 def report_document(log: RunLog) -> dict[str, Any]:

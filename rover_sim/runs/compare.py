@@ -1,29 +1,57 @@
 """Compare strategies fairly: same terrain, same start cell, same seeds, same noise draws.
 
 The start cell and the noise on the i-th sample depend on the seed alone (see
-`rover_sim.episode.run_episode`), so swapping the strategy changes nothing else.
+`rover_sim.episode.run_episode`), so swapping the strategy changes nothing else. A
+comparison runs as a campaign does (`rover_sim.runs.campaign`): its trials in worker
+processes, with one progress bar over all of them, into ``OUT/trials/``; running the same
+command again resumes it, and ``rover-sim report OUT`` draws the campaign figures.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
-import sys
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from rover_sim.errors import UserError
-from rover_sim.files import write_json_atomic
+from rover_sim.files import write_json_atomic, write_text_atomic
 from rover_sim.records.tables import markdown_table, strategy_label, summarise
+from rover_sim.runs.campaign import Trial, run_campaign
+from rover_sim.runs.campaign.spec import preflight
 from rover_sim.runs.options import RunConfig
-from rover_sim.runs.run import execute
 
-__all__ = ["compare"]
+__all__ = ["compare", "comparison_trials", "COMPARISON_FILES"]
+
+#: What a comparison writes beside its trials folder.
+COMPARISON_FILES = ("comparison.md", "comparison.json", "comparison.png", "campaign.json", "campaign.md")
 
 
-def _folder_name(model: str, label: str, seed: int) -> str:
+def _trial_id(model: str, label: str, seed: int) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", f"{model}-{label}-seed{seed}").strip("-")
+
+
+def comparison_trials(
+    base: RunConfig, *, strategies: Sequence[str], models: Sequence[str], seeds: Sequence[int]
+) -> list[Trial]:
+    """One trial per seed × model × strategy on ``base``'s terrain and settings."""
+    if not strategies or not models or not seeds:
+        raise UserError("compare needs at least one strategy, one model and one seed")
+    if len(set(strategies)) != len(strategies):
+        raise UserError(f"a strategy is listed twice in {list(strategies)}")
+    environment = base.terrain if base.dem is None else Path(base.dem).stem
+    trials = []
+    for seed in seeds:
+        for model in models:
+            for strategy in strategies:
+                config = dataclasses.replace(base, strategy=strategy, model=model, seed=seed)
+                probe = {"strategy": strategy, "strategy_options": {"horizon": base.horizon or "local"}}
+                label = strategy_label(probe)
+                trials.append(Trial(_trial_id(model, label, seed), config, environment, label))
+    return trials
 
 
 def compare(
@@ -35,46 +63,47 @@ def compare(
     out: Path,
     overwrite: bool = False,
     quiet: bool = False,
-) -> tuple[list[dict[str, Any]], str]:
+    workers: int | None = None,
+) -> tuple[list[dict[str, Any]], str, dict[str, list[str]]]:
     """Run every strategy × model × seed on ``base``'s terrain and settings.
 
-    Each trial writes its run folder under ``out``; the comparison goes to
-    ``out/comparison.md``, ``out/comparison.json`` and (unless rendering is off)
-    ``out/comparison.png``. Returns the summary rows and the Markdown table.
+    Each trial writes its run folder under ``out/trials`` (with its video and figures only
+    when ``base.render``); the comparison goes to ``out/comparison.md``,
+    ``out/comparison.json`` and ``out/comparison.png``. Finished trials of an earlier run into ``out`` are kept unless
+    ``overwrite``. Returns the summary rows, the Markdown table and the campaign outcome
+    (trial ids by ``finished``, ``skipped``, ``failed``, ``earlier_failed``).
+
+    Raises:
+        UserError: bad names, options or counts, before any trial runs.
     """
-    if not strategies or not models or not seeds:
-        raise UserError("compare needs at least one strategy, one model and one seed")
-    if len(set(strategies)) != len(strategies):
-        raise UserError(f"a strategy is listed twice in {list(strategies)}")
-    out.mkdir(parents=True, exist_ok=True)
-    documents: list[dict[str, Any]] = []
-    total = len(strategies) * len(models) * len(seeds)
-    done = 0
-    for seed in seeds:
-        for model in models:
-            for strategy in strategies:
-                config = dataclasses.replace(base, strategy=strategy, model=model, seed=seed)
-                probe = {"strategy": strategy, "strategy_options": {"horizon": base.horizon or "local"}}
-                folder = out / _folder_name(model, strategy_label(probe), seed)
-                document = execute(config, folder, overwrite=overwrite)
-                documents.append(document)
-                done += 1
-                if not quiet:
-                    print(
-                        f"[{done}/{total}] {model} {strategy} seed {seed}: {folder}",
-                        file=sys.stderr,
-                        flush=True,
-                    )
+    trials = comparison_trials(base, strategies=strategies, models=models, seeds=seeds)
+    for trial in trials:
+        trial.config.validate()
+    preflight(trials, "compare")
+    if out.exists() and not out.is_dir():
+        raise UserError(f"output path {str(out)!r} exists and is not a folder")
+    if overwrite:
+        shutil.rmtree(out / "trials", ignore_errors=True)
+        for name in COMPARISON_FILES:
+            (out / name).unlink(missing_ok=True)
+    outcome = run_campaign(trials, out, workers=workers, progress=not quiet)
+    documents = [
+        json.loads(path.read_text())
+        for trial in trials
+        if (path := out / "trials" / trial.id / "metrics.json").exists()
+    ]
+    if not documents:
+        return [], "no finished trials", outcome
     labels = [strategy_label(d) for d in documents]
     rows = summarise(documents, order=list(dict.fromkeys(labels)))
     text = markdown_table(rows)
-    (out / "comparison.md").write_text(
+    write_text_atomic(
+        out / "comparison.md",
         f"{documents[0]['terrain']}, {documents[0]['mode']} mode, seeds {list(seeds)}; distances and e_min in "
-        "the paper's units (metres / metres per unit), mean ± sd over seeds.\n\n" + text + "\n"
+        "the paper's units (metres / metres per unit), mean ± sd over seeds.\n\n" + text + "\n",
     )
     write_json_atomic(out / "comparison.json", {"rows": rows})
-    if base.render:
-        from rover_sim.records.figures import comparison_figure
+    from rover_sim.records.figures import comparison_figure  # matplotlib, only once there is a table
 
-        comparison_figure(documents, labels, out / "comparison.png")
-    return rows, text
+    comparison_figure(documents, labels, out / "comparison.png")
+    return rows, text, outcome

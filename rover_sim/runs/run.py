@@ -19,7 +19,7 @@ from rover_sim.episode import (
     Sample,
     run_episode,
 )
-from rover_sim.episode.metrics import physical_metrics
+from rover_sim.episode.metrics import null_non_finite, physical_metrics
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_npz_atomic
 from rover_sim.registry import build, make_model, make_strategy, make_terrain, options_of
@@ -126,7 +126,7 @@ def metrics_document(
         document.update(physical)
         document["gravity_m_s2"] = mover_gravity(config, terrain)
         document["timestep_s"] = mover_timestep(config)
-    return document
+    return null_non_finite(document, result.null_reasons)
 
 
 def mover_gravity(config: RunConfig, terrain: Terrain) -> float:

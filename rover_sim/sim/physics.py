@@ -6,7 +6,7 @@ measurement. A leg ends in one of: ``reached``, or a fault, which is an outcome 
 crash: ``stuck`` (no progress toward the target for ``stuck_window_s``), ``timeout`` (the
 leg's simulated or wall-clock budget ran out), ``tip_over`` (tilt past ``tip_over_deg``) or
 ``unstable`` (non-finite state or a MuJoCo warning). After a fault the rover is recovered,
-set upright at its last good pose, and the run goes on.
+set down upright where it can stand (`PhysicsMover._recover`), and the run goes on.
 """
 
 from __future__ import annotations
@@ -30,8 +30,11 @@ from terrains.base import Terrain
 __all__ = ["PhysicsOptions", "PhysicsMover", "PhysicsObserver"]
 #: Steering error (rad) below which the drive wheels may turn.
 STEER_READY_RAD = 0.15
-#: Tilt below which a pose counts as good enough to recover to.
-GOOD_POSE_TILT_DEG = 30.0
+#: Tilt below which a pose counts as level enough to recover to (and to stand after recovery).
+LEVEL_POSE_TILT_DEG = 15.0
+#: A recovery sets the rover down at least this far back from where it failed, in rover
+#: lengths (wheelbase): at the very spot where it tipped it would tip again.
+RECOVERY_BACKOFF_WHEELBASES = 2.0
 #: MuJoCo warnings that mean the simulation can no longer be trusted.
 _BAD_WARNINGS = tuple(
     int(w)
@@ -141,7 +144,7 @@ class PhysicsMover:
         self._settle(2.0)
         self.observers = observers
         x, y, yaw, _ = self._pose()
-        self._good = (x, y, yaw)  # the last pose to recover to: x, y (m) and heading
+        self._rest = (x, y, yaw)  # where the rover last stood at rest and level: x, y (m), heading
         for observer in self.observers:
             observer.on_physics_reset(self.scene)
 
@@ -151,7 +154,7 @@ class PhysicsMover:
     def _place(self, xy: np.ndarray, yaw: float) -> None:
         """Put the rover upright at (x, y) with heading ``yaw``, just above the ground, at rest."""
         model, data = self.scene.model, self.scene.data
-        ground = float(self.scene.terrain.height_at(xy))
+        ground = float(self.scene.terrain.ground_at(xy))
         if not math.isfinite(ground):
             ground = float(self.scene.hfield_z0_m)
         # Clear the highest ground under the rover's footprint, not just under its centre.
@@ -159,7 +162,7 @@ class PhysicsMover:
         ring = xy + reach * np.stack(
             [np.cos(np.linspace(0, 2 * np.pi, 12)), np.sin(np.linspace(0, 2 * np.pi, 12))], 1
         )
-        ground = max(ground, float(np.nanmax(np.append(self.scene.terrain.height_at(ring), ground))))
+        ground = max(ground, float(np.nanmax(np.append(self.scene.terrain.ground_at(ring), ground))))
         data.qpos[:] = model.qpos0
         data.qpos[0:3] = [xy[0], xy[1], ground + self.rover.ride_height_m + 0.03]
         data.qpos[3:7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
@@ -209,6 +212,7 @@ class PhysicsMover:
         warnings = self._warning_count()
         leg_max_tilt = tilt
         radius = self.rover.wheel_radius_m
+        level_trail: list[tuple[float, float, float]] = []  # level poses of this leg, in order
 
         while True:
             command = drive_command(x, y, yaw, target_x, target_y, options.controller)
@@ -242,8 +246,8 @@ class PhysicsMover:
             if tilt > options.tip_over_deg:
                 fault = "tip_over"
                 break
-            if tilt < GOOD_POSE_TILT_DEG:
-                self._good = (x, y, yaw)
+            if tilt < LEVEL_POSE_TILT_DEG:
+                level_trail.append((x, y, yaw))
             if command.distance_m < best - options.stuck_progress_m:
                 best, best_time = command.distance_m, data.time
             if data.time - best_time > options.stuck_window_s:
@@ -254,11 +258,12 @@ class PhysicsMover:
                 break
 
         if fault in ("tip_over", "unstable"):
-            good_x, good_y, good_yaw = self._good
-            self._place(np.array([good_x, good_y]), good_yaw)
+            self._recover(level_trail, failed_at=(x, y))
         self._settle(options.settle_max_s)
         drive_time = data.time - start_time
         x, y, yaw, tilt = self._pose()
+        if tilt < LEVEL_POSE_TILT_DEG and math.isfinite(x + y):
+            self._rest = (x, y, yaw)
         self.max_tilt_deg = max(self.max_tilt_deg, leg_max_tilt)
         stop = np.array([x, y])
         info: dict[str, Any] = {
@@ -273,6 +278,38 @@ class PhysicsMover:
             "wall_s": time.perf_counter() - start_wall,
         }
         return Move(stop, reached=reached and fault is None, info=info)
+
+    def _recover(
+        self, level_trail: list[tuple[float, float, float]], *, failed_at: tuple[float, float]
+    ) -> None:
+        """Set the rover down upright where it can stand after a tip-over or an unstable leg.
+
+        The candidates, in order: the last level pose of the leg at least
+        `RECOVERY_BACKOFF_WHEELBASES` rover lengths back from where it failed, then where it
+        last stood at rest (this leg's start, or earlier). The first one where the rover,
+        set down and settled, stands level is taken; at the spot of the fault itself, or on
+        the last good pose just short of it (a cliff edge), it would fail again on the next
+        leg.
+        """
+        backoff_m = RECOVERY_BACKOFF_WHEELBASES * self.rover.wheelbase_m
+        fault_x, fault_y = failed_at if all(map(math.isfinite, failed_at)) else self._rest[:2]
+        back = next(
+            (
+                pose
+                for pose in reversed(level_trail)
+                if math.hypot(pose[0] - fault_x, pose[1] - fault_y) >= backoff_m
+            ),
+            None,
+        )
+        for pose in (back, self._rest):
+            if pose is None:
+                continue
+            self._place(np.array(pose[:2]), pose[2])
+            self._settle(self.options.settle_max_s)
+            x, y, yaw, tilt = self._pose()
+            if math.isfinite(x + y + tilt) and tilt < LEVEL_POSE_TILT_DEG:
+                self._rest = (x, y, yaw)
+                return
 
     def _wheel_power(self) -> float:
         """Mechanical power all motors (drive and steering) deliver now, W.

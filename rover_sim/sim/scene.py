@@ -93,17 +93,17 @@ def build_scene(
     """The terrain as a heightfield with the rover on it (rover at the origin, unplaced).
 
     Args:
-        terrain: the world; its elevation raster becomes the heightfield.
+        terrain: the world; its driving surface (elevation, holes filled) becomes the heightfield.
         rover: the rover's specification.
         gravity_m_s2: gravity magnitude; default the terrain's (1.62 on the lunar swaths).
         timestep_s: physics step.
     """
-    elevation = terrain.elevation
+    elevation = terrain.driving_surface  # data holes filled smoothly, not pits
     rows, cols = elevation.shape
     z = elevation.values
-    z_min = float(np.nanmin(z))
-    relief = max(float(np.nanmax(z)) - z_min, FLAT_RELIEF_M)
-    normalised = np.nan_to_num((z - z_min) / relief, nan=0.0)  # DEM holes become low ground
+    z_min = float(np.min(z))
+    relief = max(float(np.max(z)) - z_min, FLAT_RELIEF_M)
+    normalised = (z - z_min) / relief
     x_min, x_max, y_min, y_max = elevation.extent_m
     half_x, half_y = (x_max - x_min) / 2, (y_max - y_min) / 2
     centre = [(x_min + x_max) / 2, (y_min + y_max) / 2]

@@ -35,7 +35,7 @@ from typing import Any
 from rover_sim.errors import UserError
 from rover_sim.runs.options import RunConfig, campaign_keys, campaign_value
 
-__all__ = ["FILTER_KEYS", "Trial", "load_campaign", "select", "terrain_key"]
+__all__ = ["FILTER_KEYS", "Trial", "load_campaign", "preflight", "select", "terrain_key"]
 
 #: Keys of the campaign file's own structure; its other keys are run options
 #: (`rover_sim.runs.options.campaign_keys`), shared by every trial.
@@ -88,7 +88,10 @@ def _list(document: dict[str, Any], key: str, kind: type | tuple[type, ...], pat
         raise UserError(f"{path}: {key!r} must be a non-empty list, got {value!r}")
     for item in value:
         if not isinstance(item, kind) or isinstance(item, bool):
-            names = " or ".join(k.__name__ for k in (kind if isinstance(kind, tuple) else (kind,)))
+            words = {int: "whole number", str: "string", dict: "table"}
+            names = " or ".join(
+                words.get(k, k.__name__) for k in (kind if isinstance(kind, tuple) else (kind,))
+            )
             raise UserError(f"{path}: every entry of {key!r} must be a {names}, got {item!r}")
     return value
 
@@ -205,7 +208,7 @@ def load_campaign(path: str | Path) -> list[Trial]:
                         raise UserError(f"{path}: {error}") from None
                     name = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{environment}-{model}-{label}-seed{seed}")
                     trials.append(Trial(name, config, environment, label))
-    _preflight(trials, path)
+    preflight(trials, path)
     return trials
 
 
@@ -216,7 +219,7 @@ def terrain_key(config: RunConfig) -> str:
     )
 
 
-def _preflight(trials: list[Trial], path: Path) -> None:
+def preflight(trials: list[Trial], path: Path | str) -> None:
     """Build every trial's terrain, strategy and model once, so that a bad name, option or
     sample count is an error now rather than a failed trial hours into the campaign."""
     from rover_sim.errors import USER_ERRORS
