@@ -12,12 +12,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 class NearestNeighbourModel:
-    """Mean: value of the nearest sample; variance: squared distance to it. Instant."""
+    """Mean: value of the nearest sample; variance: squared distance to it. Instant.
 
-    name = "nearest"
-
-    def __init__(self, *, seed: int = 0) -> None:
-        self.seed = seed
+    Exactly what the README asks of a model, fit and predict, and nothing more."""
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> None:
         self.X, self.y = np.asarray(X), np.asarray(y)
@@ -26,9 +23,6 @@ class NearestNeighbourModel:
         d2 = np.sum((X[:, None, :] - self.X[None, :, :]) ** 2, axis=2)
         nearest = np.argmin(d2, axis=1)
         return self.y[nearest].astype(np.float64), d2[np.arange(len(X)), nearest].astype(np.float64)
-
-    def options(self) -> dict:
-        return {}
 
 
 @pytest.fixture(scope="session")

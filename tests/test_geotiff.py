@@ -259,12 +259,12 @@ def test_rasters_of_different_resolution_and_extent(tmp_path):
     # Overlap x 1100..3000, y 0..2800; valid-DEM mean (2050, 1400); nearest science node (2100, 1400).
     assert tuple(t.origin_world_m) == (2100.0, 1400.0)
     assert t.grid_spacing_m == 200.0
-    # 900 m of room to the east: 4 cells each way.
-    assert t.grid_shape == (9, 9) and t.num_cells == 81
+    # 900 m of room to the east, one spacing of it kept as ground beyond the cells: 3 cells each way.
+    assert t.grid_shape == (7, 7) and t.num_cells == 49
     world = t.grid_xy_m + t.origin_world_m
     assert np.allclose(t.truth, 1.0 + 1e-4 * world[:, 0] + 2e-4 * world[:, 1])
     assert np.allclose(t.height_at(t.grid_xy_m), 0.01 * world[:, 0] + 0.02 * world[:, 1])
-    assert t.default_samples == 40
+    assert t.default_samples == 24
 
     shifted = terrain_from_geotiff(tmp_path / "dem.tif", tmp_path / "sci.tif", swath_m=800.0, spacing_m=100.0)
     assert shifted.grid_shape == (9, 9) and shifted.grid_spacing_m == 100.0
@@ -296,7 +296,8 @@ def test_elevation_only_makes_the_elevation_the_field(tmp_path):
     write_geotiff(tmp_path / "dem.tif", dem)
     t = terrain_from_geotiff(tmp_path / "dem.tif")
     assert t.grid_spacing_m == 250.0  # larger of 250 m and 10 DEM pixels
-    assert t.grid_shape == (17, 17)  # 4000 m of DEM: 2000 m each side of the centre
+    # 4000 m of DEM, 2000 m each side of the centre, less one spacing of ground beyond the cells.
+    assert t.grid_shape == (15, 15)
     assert (t.field_name, t.field_units) == ("elevation", "m")
     assert np.allclose(t.truth, t.height_at(t.grid_xy_m))
     assert tuple(t.origin_world_m) == (12_000.0, 22_000.0)

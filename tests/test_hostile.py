@@ -108,7 +108,7 @@ def test_nodata_everywhere_but_one_cell_is_a_clear_error(tmp_path):
     values[17, 23] = 12.0
     path = tmp_path / "one-cell.tif"
     write_geotiff(path, Raster(values, 0.0, 0.0, 10.0, 10.0), nodata=-9999.0)
-    with pytest.raises(USER_ERRORS):
+    with pytest.raises(USER_ERRORS, match="only 1 cells with data; need at least 3"):
         terrain_from_geotiff(path, swath_m=120.0, spacing_m=20.0, metres_per_unit=10.0)
 
 
@@ -121,7 +121,9 @@ def test_rasters_of_unusable_types_are_refused(tmp_path, dtype):
     tifffile.imwrite(path, np.ones((8, 8), dtype=dtype), metadata=None, extratags=[
         (34735, "H", len(directory), directory, True), (33550, "d", 3, (10.0, 10.0, 0.0), True),
         (33922, "d", 6, (0, 0, 0, 0.0, 80.0, 0), True)])  # fmt: skip
-    with pytest.raises(USER_ERRORS):
+    with pytest.raises(
+        USER_ERRORS, match=f"holds {dtype} samples; only integer and float rasters are supported"
+    ):
         read_geotiff(path)
 
 

@@ -712,3 +712,36 @@ def test_bnn_learns_as_well_as_the_papers_eager_loop_on_a_small_case() -> None:
         reference.append(float(np.sqrt(np.mean((mean - truth) ** 2))))
     pooled = math.sqrt((np.var(ours) + np.var(reference)) / 2)
     assert abs(np.mean(ours) - np.mean(reference)) < 2 * pooled + 0.01, (ours, reference)
+
+
+# -- the GP against the closed-form posterior ----------------------------------------------
+
+
+@pytest.mark.parametrize("optimizer", ["lbfgs", "adam"])
+def test_gp_predictions_are_the_closed_form_posterior_at_its_hyperparameters(optimizer: str) -> None:
+    """Mean c + k*ᵀ K⁻¹ (y − c) and latent variance s − k*ᵀ K⁻¹ k*, with K the scaled ARD RBF
+    kernel plus noise on the diagonal (Rasmussen & Williams, Eqs. 2.25-2.26), in numpy,
+    at the hyperparameters the fit chose: an answer independent of GPyTorch and of our
+    Cholesky path."""
+    from models.gp import GPModel
+
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-1, 1, size=(25, 2))
+    y = np.sin(3 * X[:, 0]) + X[:, 1] ** 2 + 0.05 * rng.standard_normal(25)
+    test = rng.uniform(-1.2, 1.2, size=(40, 2))
+    model = GPModel(optimizer=optimizer)
+    model.fit(X, y)
+    mean, variance = model.predict(test)
+    h = model.hyperparameters()
+    scale = 1.0 / np.asarray(h["lengthscales"])
+
+    def kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        gaps = (a[:, None, :] - b[None, :, :]) * scale
+        return h["outputscale"] * np.exp(-0.5 * np.sum(gaps**2, axis=2))
+
+    K = kernel(X, X) + h["noise"] * np.eye(len(X))
+    cross = kernel(test, X)
+    expected_mean = h["mean"] + cross @ np.linalg.solve(K, y - h["mean"])
+    expected_variance = h["outputscale"] - np.einsum("ij,ji->i", cross, np.linalg.solve(K, cross.T))
+    np.testing.assert_allclose(mean, expected_mean, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(variance, expected_variance, rtol=1e-5, atol=1e-8)

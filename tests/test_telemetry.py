@@ -153,30 +153,74 @@ def _check_file(path: Path) -> Counter[str]:
     return counts
 
 
-def test_schemas_are_the_foxglove_ones_and_ours():
-    for name in (
-        "foxglove.PoseInFrame",
-        "foxglove.FrameTransforms",
-        "foxglove.SceneUpdate",
-        "foxglove.CompressedImage",
-        "foxglove.Grid",
-        "rover_sim.SampleMetrics",
-        "rover_sim.Fault",
-    ):
+def _against_foxglove(schema: dict, descriptor, where: str) -> list[str]:  # type: ignore[no-untyped-def]
+    """Where the JSON Schema ``schema`` differs from Foxglove's published message definition
+    ``descriptor`` (the protobuf one, from Foxglove's own package): field names, array or
+    not, scalar types, enum names and numbers, recursively."""
+    from google.protobuf.descriptor import FieldDescriptor as F
+
+    scalar = {F.TYPE_DOUBLE: "number", F.TYPE_FLOAT: "number", F.TYPE_FIXED32: "integer",
+              F.TYPE_UINT32: "integer", F.TYPE_INT32: "integer", F.TYPE_UINT64: "integer",
+              F.TYPE_INT64: "integer", F.TYPE_FIXED64: "integer", F.TYPE_STRING: "string",
+              F.TYPE_BOOL: "boolean", F.TYPE_BYTES: "string", F.TYPE_ENUM: "integer"}  # fmt: skip
+    ours = schema.get("properties", {})
+    theirs = {field.name: field for field in descriptor.fields}
+    found = [f"{where}: lacks {name}" for name in sorted(set(theirs) - set(ours))]
+    found += [f"{where}: {name} is not a Foxglove field" for name in sorted(set(ours) - set(theirs))]
+    for name in sorted(set(ours) & set(theirs)):
+        field, mine = theirs[name], ours[name]
+        repeated = field.is_repeated if hasattr(field, "is_repeated") else field.label == F.LABEL_REPEATED
+        if repeated:
+            if mine.get("type") != "array":
+                found.append(f"{where}.{name}: should be an array")
+                continue
+            mine = mine["items"]
+        if field.type == F.TYPE_MESSAGE:
+            if field.message_type.full_name in ("google.protobuf.Timestamp", "google.protobuf.Duration"):
+                if set(mine.get("properties", {})) != {"sec", "nsec"}:
+                    found.append(f"{where}.{name}: a time is {{sec, nsec}} in Foxglove's JSON")
+                continue
+            found += _against_foxglove(mine, field.message_type, f"{where}.{name}")
+            continue
+        if mine.get("type") != scalar[field.type]:
+            found.append(f"{where}.{name}: {mine.get('type')} where Foxglove has {scalar[field.type]}")
+        if field.type == F.TYPE_BYTES and mine.get("contentEncoding") != "base64":
+            found.append(f"{where}.{name}: bytes travel as base64 in JSON")
+        if field.type == F.TYPE_ENUM:
+            values = {value.name: value.number for value in field.enum_type.values}
+            if {o["title"]: o["const"] for o in mine.get("oneOf", [])} != values:
+                found.append(f"{where}.{name}: enum differs from {values}")
+    return found
+
+
+def _foxglove_descriptor(title: str):  # type: ignore[no-untyped-def]
+    import importlib
+
+    short = title.split(".", 1)[1]
+    return getattr(importlib.import_module(f"foxglove_schemas_protobuf.{short}_pb2"), short).DESCRIPTOR
+
+
+@pytest.mark.parametrize("title", sorted(t for t in SCHEMAS if t.startswith("foxglove.")))
+def test_foxglove_schemas_match_foxgloves_published_definitions(title):
+    assert _against_foxglove(SCHEMAS[title], _foxglove_descriptor(title), title) == []
+
+
+def test_the_schema_comparison_sees_a_wrong_field():
+    import copy
+
+    grid = copy.deepcopy(SCHEMAS["foxglove.Grid"])
+    grid["properties"]["column_count"]["type"] = "number"
+    del grid["properties"]["row_stride"]
+    grid["properties"]["data"].pop("contentEncoding")
+    problems = _against_foxglove(grid, _foxglove_descriptor("foxglove.Grid"), "foxglove.Grid")
+    assert "foxglove.Grid: lacks row_stride" in problems
+    assert "foxglove.Grid.data: bytes travel as base64 in JSON" in problems
+    assert "foxglove.Grid.column_count: number where Foxglove has integer" in problems
+
+
+def test_our_own_schemas_are_named_objects():
+    for name in ("rover_sim.SampleMetrics", "rover_sim.Fault", "rover_sim.PlanningGrid"):
         assert SCHEMAS[name]["title"] == name and SCHEMAS[name]["type"] == "object"
-    grid = SCHEMAS["foxglove.Grid"]["properties"]
-    assert set(grid) == {
-        "timestamp",
-        "frame_id",
-        "pose",
-        "column_count",
-        "cell_size",
-        "row_stride",
-        "cell_stride",
-        "fields",
-        "data",
-    }
-    assert grid["data"]["contentEncoding"] == "base64"
 
 
 def test_grid_run_round_trips_with_a_message_per_sample(grid_run):

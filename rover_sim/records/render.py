@@ -38,6 +38,7 @@ import os
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -46,13 +47,18 @@ from typing import Any
 # MuJoCo binds its GL backend on first import; headless EGL unless the user chose otherwise.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
+# A GL library that cannot start says so in warnings when MuJoCo binds it (GLFW without a
+# display); they are kept for the one-line error `make_renderer` gives, not printed.
+with warnings.catch_warnings(record=True) as _BACKEND_WARNINGS:
+    warnings.simplefilter("always")
+    import mujoco  # noqa: E402
+
+    from rover_sim.sim.scene import Scene  # noqa: E402  (dm_control binds its GL backend here)
 import numpy as np  # noqa: E402
 
 from rover_sim.episode import EpisodeCallback, EpisodeResult, Sample  # noqa: E402
 from rover_sim.errors import UserError  # noqa: E402
 from rover_sim.records.video import DEFAULT_PLAYBACK_FPS, VideoWriter  # noqa: E402
-from rover_sim.sim.scene import Scene  # noqa: E402
 from strategies.base import Grid  # noqa: E402
 from terrains.base import Terrain  # noqa: E402
 from terrains.colours import science_colours, science_range  # noqa: E402
@@ -182,10 +188,24 @@ def make_renderer(
             f"frame size {width}x{height} must be positive and fit the scene's {buffer_w}x{buffer_h} "
             f"off-screen buffer"
         )
-    try:
-        return mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
-    except Exception as error:  # noqa: BLE001 - ImportError, RuntimeError, mujoco.FatalError, GLError...
-        raise RenderingUnavailable(_unavailable_message(gl_backend(), error)) from error
+    # A GL library that fails says why in warnings of its own (GLFW: "the DISPLAY environment
+    # variable is missing"): they go into the one-line error instead of onto stderr.
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        try:
+            return mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
+        except Exception as error:  # noqa: BLE001 - ImportError, RuntimeError, mujoco.FatalError, GLError...
+            reasons = "; ".join(dict.fromkeys(str(w.message) for w in [*_BACKEND_WARNINGS, *said]))
+            cause = RuntimeError(f"{reasons}; {type(error).__name__}: {error}") if reasons else error
+            raise RenderingUnavailable(_unavailable_message(gl_backend(), cause)) from error
+
+
+def require_rendering() -> None:
+    """Raise `RenderingUnavailable` (one line: what failed, what would work) unless this
+    process can render off-screen; a run calls it before it writes anything."""
+    ok, why = gl_backend_available()
+    if not ok:
+        raise RenderingUnavailable(why)
 
 
 def gl_backend_available() -> tuple[bool, str]:

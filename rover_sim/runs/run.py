@@ -258,6 +258,10 @@ def execute(
         prepare_out_dir(out, overwrite=False, check_only=True)  # refuse early, before the work below
     terrain = terrain if terrain is not None else load_terrain(config)
     samples, strategy, model = build_parts(config, terrain)
+    if record and out is not None and config.render and config.mode == "physics":
+        from rover_sim.records.render import require_rendering
+
+        require_rendering()  # no GL: one line now, and nothing written
     if out is not None:  # only once the inputs are known to be good: bad input writes nothing
         prepare_out_dir(out, overwrite=overwrite)
     callbacks = list(callbacks or [])
