@@ -6,15 +6,18 @@ nothing heavy (no torch, no gpytorch); `rover_sim.registry` resolves them.
 
 from models.base import Model, ModelError
 
-#: Built-in model plugins: name -> ("module:attribute", one line for `rover-sim list`).
-BUILTINS: dict[str, tuple[str, str]] = {
+#: Built-in model plugins: name -> ("module:attribute", one line for `rover-sim list`,
+#: how figures show it: {"colour": ...}).
+BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
     "gp": (
         "models.gp:GPModel",
         "exact GP (GPyTorch): constant mean, scaled ARD RBF kernel, Adam-fit hyperparameters, refit every step",
+        {"colour": "#1f77b4"},
     ),
     "bnn": (
         "models.bnn:BNNModel",
         "MC-dropout MLP 2-50-50-50-1, sigmoid, dropout 0.01, 10,000 warm-started Adam steps per sample",
+        {"colour": "#d62728"},
     ),
 }
 

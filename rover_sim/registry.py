@@ -22,7 +22,7 @@ import importlib.util
 import inspect
 import sys
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,10 @@ __all__ = [
     "make_strategy",
     "accepted_options",
     "options_of",
+    "plugin_label",
+    "plugin_colour",
+    "label_order",
+    "plugin_order",
 ]
 
 #: The rover presets built in, as the other packages declare theirs (``terrains.BUILTINS``).
@@ -65,12 +69,16 @@ class Plugin:
         target: ``"module:attribute"``, or the object itself (a `register` call may pass one).
         description: one line for ``rover-sim list``.
         source: "built-in", "entry point (DISTRIBUTION)" or "registered".
+        presentation: how tables and figures show it, all optional: ``label`` (a
+            `str.format` template over the plugin's options, e.g. ``"AL-{horizon}"``),
+            ``labels`` (the order its labels take in tables), ``colour`` (a matplotlib colour).
     """
 
     name: str
     target: str | Any
     description: str
     source: str
+    presentation: Mapping[str, Any] = field(default_factory=dict)
 
     def load(self, kind: str) -> Any:
         """The object the target names (imported now)."""
@@ -87,15 +95,20 @@ class Plugin:
         return _attribute(module, attribute, f"{kind} {self.name!r} ({self.source}) module {module_name!r}")
 
 
+#: What a plugin may say about how it is shown (`Plugin.presentation`).
+PRESENTATION_KEYS = {"label", "labels", "colour"}
+
+
 class Registry:
     """The names of one kind of plugin (see the module docstring)."""
 
-    def __init__(self, kind: str, group: str, builtins: Mapping[str, tuple[str, str]]) -> None:
+    def __init__(self, kind: str, group: str, builtins: Mapping[str, tuple[Any, ...]]) -> None:
+        """``builtins``: name -> (target, description[, presentation])."""
         self.kind = kind
         self.group = group
         self._builtins = {
-            name: Plugin(name, target, description, "built-in")
-            for name, (target, description) in builtins.items()
+            name: Plugin(name, entry[0], entry[1], "built-in", dict(entry[2]) if len(entry) > 2 else {})
+            for name, entry in builtins.items()
         }
         self._registered: dict[str, Plugin] = {}
         self._installed: dict[str, Plugin] | None = None
@@ -119,8 +132,9 @@ class Registry:
     def names(self) -> list[str]:
         return list(self.plugins())
 
-    def register(self, name: str, target: str | Any, description: str = "") -> None:
-        """Add ``name`` for ``target`` (``"module:attribute"`` or the object itself).
+    def register(self, name: str, target: str | Any, description: str = "", **presentation: Any) -> None:
+        """Add ``name`` for ``target`` (``"module:attribute"`` or the object itself);
+        ``presentation``: ``label``, ``labels``, ``colour`` (see `Plugin`).
 
         Raises:
             UserError: the name is malformed or already taken.
@@ -134,7 +148,12 @@ class Registry:
         if not description:
             doc = "" if isinstance(target, str) else (inspect.getdoc(target) or "")
             description = doc.splitlines()[0] if doc else (target if isinstance(target, str) else name)
-        self._registered[name] = Plugin(name, target, description, "registered")
+        unknown = sorted(set(presentation) - PRESENTATION_KEYS)
+        if unknown:
+            raise UserError(
+                f"{self.kind} {name!r}: unknown presentation {unknown}; accepted: {sorted(PRESENTATION_KEYS)}"
+            )
+        self._registered[name] = Plugin(name, target, description, "registered", presentation)
 
     def unregister(self, name: str) -> None:
         """Remove a name added by `register` (tests, notebooks)."""
@@ -260,13 +279,47 @@ def registry(kind: str) -> Registry:
     return KINDS[kind]
 
 
-def register(kind: str, name: str, target: str | Any, description: str = "") -> None:
+def register(kind: str, name: str, target: str | Any, description: str = "", **presentation: Any) -> None:
     """Make ``name`` usable wherever a ``kind`` is named (``--strategy NAME``, campaign files).
 
     ``target`` is ``"module:attribute"`` (imported when first used) or the object itself: a
     terrain function, a model or strategy class, a rover preset (`rover_sim.sim.rover.RoverSpec`).
+    ``presentation`` says how tables and figures show it (``label``, ``labels``, ``colour``).
     """
-    registry(kind).register(name, target, description)
+    registry(kind).register(name, target, description, **presentation)
+
+
+def plugin_label(kind: str, spec: str, options: Mapping[str, Any] | None = None) -> str:
+    """How tables and figures name the ``kind`` plugin ``spec`` run with ``options``: its
+    ``label`` template filled with the options, else its name (a path spec: the part after ':')."""
+    plugin = KINDS[kind].plugins().get(spec)
+    template = None if plugin is None else plugin.presentation.get("label")
+    if template:
+        try:
+            return str(template).format(**dict(options or {}))
+        except (KeyError, IndexError, ValueError):
+            pass  # an option the template names is missing: fall back to the name
+    return spec.rpartition(":")[2]
+
+
+def plugin_colour(kind: str, spec: str) -> str | None:
+    """The colour a plugin asked figures to draw it in, or None."""
+    plugin = KINDS[kind].plugins().get(spec)
+    return None if plugin is None else plugin.presentation.get("colour")
+
+
+def label_order(kind: str) -> list[str]:
+    """Labels in the order the plugins list them (built-ins first): the order of table rows."""
+    order: list[str] = []
+    for plugin in KINDS[kind].plugins().values():
+        labels = plugin.presentation.get("labels") or [plugin.presentation.get("label") or plugin.name]
+        order.extend(str(label) for label in labels if label not in order)
+    return order
+
+
+def plugin_order(kind: str) -> list[str]:
+    """Plugin names in registry order (built-ins first)."""
+    return list(KINDS[kind].plugins())
 
 
 def resolve(spec: str, kind: str) -> Any:

@@ -43,8 +43,10 @@ _CHECK_GRID_SIZE = 9
 _CHECK_SAMPLES = 20
 
 
-class _NearestModel:
-    """Mean: the nearest sample's value; variance: the squared distance to it. Instant."""
+class NearestSampleModel:
+    """Mean: the nearest sample's value; variance: the squared distance to it. Instant, and
+    exactly what the model contract asks (fit and predict, nothing more): the model the
+    strategy checks run with, and a stand-in for a real model in users' own tests."""
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> None:
         self.X, self.y = np.asarray(X), np.asarray(y)
@@ -96,7 +98,7 @@ def check_strategy(spec: str, options: Mapping[str, Any] | None = None) -> list[
 
     def episode(seed: int) -> Any:
         strategy = make_strategy(spec, offered={"stride": terrain.science_blind_stride}, **options)
-        return run_episode(terrain, _NearestModel(), strategy, seed=seed, samples=_CHECK_SAMPLES)  # type: ignore[arg-type]
+        return run_episode(terrain, NearestSampleModel(), strategy, seed=seed, samples=_CHECK_SAMPLES)  # type: ignore[arg-type]
 
     problems: list[str] = []
     strategy = make_strategy(spec, offered={"stride": terrain.science_blind_stride}, **options)

@@ -7,19 +7,23 @@ resolves them, and also loads user strategies given as ``package.module:Class`` 
 
 from strategies.base import Grid, Observation, Strategy, StrategyError
 
-#: Built-in strategy plugins: name -> ("module:attribute", one line for `rover-sim list`).
-BUILTINS: dict[str, tuple[str, str]] = {
+#: Built-in strategy plugins: name -> ("module:attribute", one line for `rover-sim list`, how
+#: tables and figures show it: {"label": a template over its options, "labels": their order}).
+BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
     "snake": (
         "strategies.science_blind:Snake",
         "science-blind boustrophedon, every d_sample-th cell (option: stride)",
+        {"label": "SB snake"},
     ),
     "spiral": (
         "strategies.science_blind:Spiral",
         "science-blind spiral from the centre outwards, every d_sample-th cell (option: stride)",
+        {"label": "SB spiral"},
     ),
     "active": (
         "strategies.active:ActiveLearner",
         "active learner: step toward the largest variance in the horizon (option: horizon nn|local|global)",
+        {"label": "AL-{horizon}", "labels": ["AL-nn", "AL-local", "AL-global"]},
     ),
 }
 

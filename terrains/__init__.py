@@ -7,7 +7,7 @@ nothing heavy; `rover_sim.registry` resolves them.
 from terrains.base import Raster, Terrain, TerrainError, terrain_from_rasters
 
 #: Built-in terrain plugins: name -> ("module:attribute", one line for `rover-sim list`).
-BUILTINS: dict[str, tuple[str, str]] = {
+BUILTINS: dict[str, tuple[str, ...]] = {
     "parabola": (
         "terrains.analytic:parabola",
         "y = x1^2 + x2^2 on [-1, 1]^2; 40 m square, 21x21 grid, the terrain is the field",

@@ -4,25 +4,16 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
 import pytest
+
+from rover_sim.testing import NearestSampleModel
 
 # Keep torch from oversubscribing the two cores when tests run in parallel processes.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-class NearestNeighbourModel:
-    """Mean: value of the nearest sample; variance: squared distance to it. Instant.
-
-    Exactly what the README asks of a model, fit and predict, and nothing more."""
-
-    def fit(self, X: np.ndarray, y: np.ndarray) -> None:
-        self.X, self.y = np.asarray(X), np.asarray(y)
-
-    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d2 = np.sum((X[:, None, :] - self.X[None, :, :]) ** 2, axis=2)
-        nearest = np.argmin(d2, axis=1)
-        return self.y[nearest].astype(np.float64), d2[np.arange(len(X)), nearest].astype(np.float64)
+#: A model with exactly what the README asks of one (fit and predict), instant.
+NearestNeighbourModel = NearestSampleModel
 
 
 @pytest.fixture(scope="session")

@@ -63,7 +63,7 @@ NAMES = sorted(models.BUILTINS)
 
 
 def test_registry_describes_every_model() -> None:
-    assert all(description for _, description in models.BUILTINS.values())
+    assert all(entry[1] for entry in models.BUILTINS.values())
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 from pathlib import Path
 
 import pytest
@@ -145,3 +146,20 @@ def test_an_unknown_campaign_key_lists_the_accepted_ones(tmp_path):
     assert "unknown key 'colour'" in message
     for key in [*campaign_keys("top"), "terrains", "models", "seeds", "strategies"]:
         assert key in message, key
+
+
+def test_the_body_sets_gravity_and_is_recorded(tmp_path):
+    from rover_sim.cli import main
+
+    out = tmp_path / "mars"
+    assert (
+        main(["run", "--body", "mars", "--samples", "10", "--no-render", "--quiet", "--out", str(out)]) == 0
+    )
+    document = json.loads((out / "metrics.json").read_text())
+    assert (document["body"], document["gravity_m_s2"]) == ("mars", 3.71)
+    with pytest.raises(UserError, match="--body mars and --gravity 3 both set gravity"):
+        RunConfig(body="mars", gravity_m_s2=3.0).validate()
+    with pytest.raises(UserError, match="--body apply to --mode physics only"):
+        RunConfig(mode="grid", body="moon").validate()
+    with pytest.raises(UserError, match="unknown body 'venus'; expected one of moon, mars, earth"):
+        RunConfig(body="venus").validate()

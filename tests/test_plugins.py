@@ -221,3 +221,48 @@ def test_a_registry_keeps_built_in_names_over_installed_ones(tmp_path, monkeypat
     )
     monkeypatch.setattr(fresh, "_installed", {"snake": None})  # an entry point that tries to take the name
     assert fresh.plugins()["snake"].source == "built-in"
+
+
+class _SteppedZigzag(_Zigzag):
+    def options(self):
+        return {"step": 1}
+
+
+def test_labels_order_and_colours_come_from_the_plugins(tmp_path):
+    from rover_sim.records.campaign_report import write_campaign_report
+    from rover_sim.records.tables import strategy_label, summarise
+    from rover_sim.registry import label_order, plugin_colour, plugin_label
+
+    assert plugin_label("strategy", "active", {"horizon": "nn"}) == "AL-nn"
+    assert plugin_label("strategy", "some/file.py:Walker", {}) == "Walker"
+    assert label_order("strategy")[:5] == ["SB snake", "SB spiral", "AL-nn", "AL-local", "AL-global"]
+    register("strategy", "zig-presented", _SteppedZigzag, label="ZZ-{step}", labels=["ZZ-1", "ZZ-2"])
+    register("model", "plain-presented", "tests.conftest:NearestNeighbourModel", colour="#123456")
+    try:
+        assert strategy_label({"strategy": "zig-presented", "strategy_options": {"step": 2}}) == "ZZ-2"
+        assert label_order("strategy")[-2:] == ["ZZ-1", "ZZ-2"]
+        assert plugin_colour("model", "plain-presented") == "#123456"
+        # A campaign of the registered plugins: the report's rows carry their labels.
+        out = tmp_path / "c"
+        for seed in (0, 1):
+            main(["run", "--mode", "grid", "--strategy", "zig-presented", "--model", "plain-presented",
+                  "--samples", "12", "--seed", str(seed), "--no-render", "--quiet",
+                  "--out", str(out / "trials" / f"t{seed}")])  # fmt: skip
+        written = write_campaign_report(out, figures=False)
+        assert "| parabola | PLAIN-PRESENTED | ZZ-1 |" in written["summary_md"].read_text()
+        documents = [json.loads((out / "trials" / f"t{s}" / "metrics.json").read_text()) for s in (0, 1)]
+        assert [row["strategy"] for row in summarise(documents)] == ["ZZ-1"]
+        with pytest.raises(UserError, match="unknown presentation"):
+            register("model", "badly-presented", _Zigzag, color="red")
+    finally:
+        registry("strategy").unregister("zig-presented")
+        registry("model").unregister("plain-presented")
+
+
+def test_generic_layers_name_no_built_in_plugin():
+    # Labels, colours and orders come from the plugins; these layers must not know them.
+    names = re.compile(r"[\"'](gp|bnn|snake|spiral|active|AL-\w+|SB \w+)[\"']")
+    for layer in ("episode", "sim", "records"):
+        for path in sorted((ROOT / "rover_sim" / layer).rglob("*.py")):
+            found = [m.group(0) for m in names.finditer(path.read_text())]
+            assert not found, f"{path.relative_to(ROOT)} names plugins {found}"

@@ -6,7 +6,8 @@ folder (``DIR/trials/*``) or a comparison folder (``DIR/*``) and writes, into
 
 - ``fig08_training_time.png``: model fit time per sample (log axis);
 - ``fig09_training_time_per_sample.png``: fit time against sample count in one trial per
-  model (lunar 3 km, AL-nn, as in the paper, when the campaign has it);
+  model, in the environment and strategy with the most samples (the paper shows lunar
+  3 km with AL-nn; the longest curve shows the growth best);
 - ``fig10_rms_at_convergence.png``: RMS error at convergence e_c (log axis);
 - ``fig11_samples_to_convergence.png``: samples until convergence i_c;
 - ``fig12_distance_to_convergence.png``: distance until convergence d_c, grid and
@@ -41,13 +42,19 @@ from rover_sim.records.tables import (
     strategy_label,
     summarise,
 )
+from rover_sim.registry import label_order, plugin_colour, plugin_order
 
-__all__ = ["load_results", "write_campaign_report", "PAPER_ORDER"]
+__all__ = ["load_results", "write_campaign_report"]
 
-#: The paper's order of strategies in its figures.
-PAPER_ORDER = ("SB snake", "SB spiral", "AL-nn", "AL-local", "AL-global")
-MODEL_COLOURS = {"gp": "#1f77b4", "bnn": "#d62728"}
+#: Colours of models whose plugin names none.
 OTHER_COLOURS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2")
+
+
+def _model_colours(models: Sequence[str]) -> dict[str, str]:
+    """Each model's colour: its plugin's (`rover_sim.registry.plugin_colour`), else the next spare one."""
+    spare = iter(OTHER_COLOURS * (1 + len(models) // len(OTHER_COLOURS)))
+    return {model: plugin_colour("model", model) or next(spare) for model in models}
+
 
 #: (file stem, row key, title, y label, log axis, physical row key)
 FIGURES: tuple[tuple[str, str, str, str, bool, str | None], ...] = (
@@ -107,19 +114,16 @@ def load_results(folder: str | Path) -> tuple[list[dict[str, Any]], dict[int, st
     return documents, environments
 
 
-#: The paper's order of environments, for folders without a campaign manifest.
-PAPER_ENVIRONMENTS = ("parabola", "parabola noisy", "parabola-noisy", "townsend", "townsend noisy",
-                      "townsend-noisy", "lunar-3km", "lunar-6km")  # fmt: skip
-
-
 def _environment_order(folder: Path, present: list[str]) -> list[str]:
-    """Environments in the campaign file's order (from its manifest), else the paper's."""
+    """Environments in the campaign file's order (from its manifest), else the terrain
+    registry's (each terrain before its noisy variant)."""
     listed: list[str] = []
     try:
         listed = [e["environment"] for e in json.loads((folder / "campaign.json").read_text())["trials"]]
     except (OSError, ValueError, KeyError, TypeError):
         pass
-    return _ordered(present, list(dict.fromkeys(listed)) or PAPER_ENVIRONMENTS)
+    registry_order = [label for name in plugin_order("terrain") for label in (name, f"{name} noisy")]
+    return _ordered(present, list(dict.fromkeys(listed)) or registry_order)
 
 
 def _stats(values: Sequence[float | None]) -> tuple[float, float, int]:
@@ -147,17 +151,17 @@ def _bar_figure(
     from matplotlib.patches import Patch
 
     environments = _ordered([r["terrain"] for r in rows], order)
-    models = _ordered([r["model"] for r in rows], ("gp", "bnn"))
+    models = _ordered([r["model"] for r in rows], plugin_order("model"))
     physical = physical_key is not None and all(physical_key in r for r in rows)
     kinds = [("grid", key)] + ([("physical", physical_key)] if physical else [])
     columns = min(3, len(environments))
     lines = math.ceil(len(environments) / columns)
     figure = new_figure(5.2 * columns, 3.6 * lines)
     axes = figure.subplots(lines, columns, squeeze=False)
-    colour = {m: MODEL_COLOURS.get(m, OTHER_COLOURS[i % len(OTHER_COLOURS)]) for i, m in enumerate(models)}
+    colour = _model_colours(models)
     for axis, environment in zip(axes.flat, environments, strict=False):
         group = {(r["strategy"], r["model"]): r for r in rows if r["terrain"] == environment}
-        strategies = _ordered([s for s, _ in group], PAPER_ORDER)
+        strategies = _ordered([s for s, _ in group], label_order("strategy"))
         here = [m for m in models if any(m == model for _, model in group)]  # no empty slots
         width = 0.8 / (len(here) * len(kinds))
         top = 0.0
@@ -203,19 +207,28 @@ def _training_time_figure(documents: list[dict[str, Any]], environment: Callable
     """Fig. 9: fit time against samples in one trial per model; returns what it shows."""
 
     def preference(document: dict[str, Any]) -> tuple[Any, ...]:
-        return (environment(document) != "lunar-3km", strategy_label(document) != "AL-nn",
-                document["seed"], environment(document), strategy_label(document))  # fmt: skip
+        # The longest curve shows best how fit time grows with the samples.
+        return (
+            -len(document["fit_seconds"]),
+            document["seed"],
+            environment(document),
+            strategy_label(document),
+        )
 
     best = min(documents, key=preference)
     chosen = [d for d in documents if environment(d) == environment(best)
               and strategy_label(d) == strategy_label(best) and d["seed"] == best["seed"]]  # fmt: skip
     figure = new_figure(6.4, 3.8)
     axis = figure.subplots()
-    for document in sorted(chosen, key=lambda d: (d["model"] != "gp", d["model"])):
+    models = plugin_order("model")
+    colours = _model_colours(sorted({d["model"] for d in chosen}))
+    for document in sorted(
+        chosen, key=lambda d: (models.index(d["model"]) if d["model"] in models else len(models), d["model"])
+    ):
         times = np.array([np.nan if t is None else t for t in document["fit_seconds"]], dtype=float)
         samples = np.arange(1, len(times) + 1)
         model = document["model"]
-        axis.plot(samples, times, label=model.upper(), color=MODEL_COLOURS.get(model, OTHER_COLOURS[0]))
+        axis.plot(samples, times, label=model.upper(), color=colours[model])
     axis.set_yscale("log")
     axis.set_xlabel("samples taken")
     axis.set_ylabel("fit time [s]")
@@ -247,7 +260,7 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
         return environments[id(document)]
 
     order = _environment_order(folder, [environment(d) for d in documents])
-    rows = summarise(documents, environment=environment, order=PAPER_ORDER)
+    rows = summarise(documents, environment=environment, order=label_order("strategy"))
     rows.sort(key=lambda r: order.index(r["terrain"]))  # stable: strategies and models keep their order
     out = folder / "report"
     out.mkdir(exist_ok=True)

@@ -692,12 +692,13 @@ def comparison_figure(
     from matplotlib import colormaps
 
     palette = colormaps["tab10"]
+    models = list(dict.fromkeys(model for _, model in groups))  # line style per model, first seen first
     names = []
     for k, ((label, model), group) in enumerate(groups.items()):
         errors = np.array([[np.nan if e is None else e for e in d["rms"]] for d in group], dtype=float)
         x = np.arange(1, errors.shape[1] + 1)
         colour = palette(k % 10)
-        style = "-" if model == "gp" else "--"
+        style = ("-", "--", ":", "-.")[models.index(model) % 4]
         with warnings.catch_warnings():
             # Samples before the first fit have no error in any seed: NaN, as intended.
             warnings.simplefilter("ignore", RuntimeWarning)

@@ -8,18 +8,14 @@ from typing import Any
 
 import numpy as np
 
+from rover_sim.registry import plugin_label, plugin_order
+
 __all__ = ["strategy_label", "environment_label", "summarise", "markdown_table", "mean_sd", "finite_values"]
 
 
 def strategy_label(document: dict[str, Any]) -> str:
-    """A short name for a run's strategy: the paper's labels for the built-in ones."""
-    name = document["strategy"]
-    options = document.get("strategy_options") or {}
-    if name == "active":
-        return f"AL-{options.get('horizon', 'local')}"
-    if name in ("snake", "spiral"):
-        return f"SB {name}"
-    return name.rpartition(":")[2]  # a plugin: its class name
+    """A short name for a run's strategy, as its plugin asks (`rover_sim.registry.plugin_label`)."""
+    return plugin_label("strategy", document["strategy"], document.get("strategy_options"))
 
 
 def environment_label(document: dict[str, Any]) -> str:
@@ -60,7 +56,8 @@ def summarise(
     def sort_key(key: tuple[str, str, str]) -> tuple[Any, ...]:
         terrain, model, name = key
         position = list(order).index(name) if name in order else len(order)
-        return (terrain, position, name, model != "gp", model)
+        models = plugin_order("model")
+        return (terrain, position, name, models.index(model) if model in models else len(models), model)
 
     rows = []
     for key in sorted(groups, key=sort_key):

@@ -20,6 +20,7 @@ from typing import Any
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_text_atomic
 from rover_sim.records.tables import markdown_table, strategy_label, summarise
+from rover_sim.registry import make_strategy, options_of
 from rover_sim.runs.campaign import Trial, run_campaign
 from rover_sim.runs.campaign.spec import preflight
 from rover_sim.runs.options import RunConfig
@@ -43,13 +44,17 @@ def comparison_trials(
     if len(set(strategies)) != len(strategies):
         raise UserError(f"a strategy is listed twice in {list(strategies)}")
     environment = base.terrain if base.dem is None else Path(base.dem).stem
+    # Each strategy's options as its run will record them, for its label (AL-local, ...).
+    options = {
+        key: value for key, value in (("horizon", base.horizon), ("stride", base.stride)) if value is not None
+    }
+    labels = {s: options_of(make_strategy(s, **base.strategy_options, **options)) for s in strategies}
     trials = []
     for seed in seeds:
         for model in models:
             for strategy in strategies:
                 config = dataclasses.replace(base, strategy=strategy, model=model, seed=seed)
-                probe = {"strategy": strategy, "strategy_options": {"horizon": base.horizon or "local"}}
-                label = strategy_label(probe)
+                label = strategy_label({"strategy": strategy, "strategy_options": labels[strategy]})
                 trials.append(Trial(_trial_id(model, label, seed), config, environment, label))
     return trials
 

@@ -25,6 +25,7 @@ from typing import Any
 from rover_sim.episode import DEFAULT_SEED_SAMPLES
 from rover_sim.errors import UserError
 from rover_sim.sim.timing import DEFAULT_TIMESTEP_S, MAX_TIMESTEP_S
+from terrains.base import GRAVITY_M_S2
 
 __all__ = [
     "MODES",
@@ -313,6 +314,15 @@ class RunConfig:
         physics_only=True,
         metavar="M/S",
     )
+    body: str | None = option(
+        help="the body the terrain lies on, which sets gravity: "
+        + ", ".join(f"{name} {value:g}" for name, value in GRAVITY_M_S2.items())
+        + " m/s² (default: the terrain's own; a GeoTIFF's is the Moon's)",
+        flag="--body",
+        choices=tuple(GRAVITY_M_S2),
+        group="physics",
+        physics_only=True,
+    )
     gravity_m_s2: float | None = option(
         help="gravity (default: the terrain's)",
         flag="--gravity",
@@ -374,6 +384,10 @@ class RunConfig:
             UserError: naming the bad value and what would be accepted.
         """
         check_options(self)
+        if self.body is not None and self.gravity_m_s2 is not None:
+            raise UserError(
+                f"--body {self.body} and --gravity {self.gravity_m_s2:g} both set gravity; give one"
+            )
         if self.samples is not None and self.samples < self.seed_samples:
             raise UserError(
                 f"samples must be at least the {self.seed_samples} seed samples "

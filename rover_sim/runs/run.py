@@ -26,7 +26,7 @@ from rover_sim.registry import build, make_model, make_strategy, make_terrain, o
 from rover_sim.runs.options import RunConfig
 from rover_sim.sim.rover import make_rover
 from rover_sim.sim.timing import DEFAULT_TIMESTEP_S
-from terrains.base import Terrain
+from terrains.base import GRAVITY_M_S2, Terrain
 
 __all__ = ["load_terrain", "execute", "metrics_document"]
 
@@ -124,14 +124,18 @@ def metrics_document(
         physical = physical_metrics([s.leg for s in result.samples], index)
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
+        if config.body is not None:
+            document["body"] = config.body
         document["gravity_m_s2"] = mover_gravity(config, terrain)
         document["timestep_s"] = mover_timestep(config)
     return null_non_finite(document, result.null_reasons)
 
 
 def mover_gravity(config: RunConfig, terrain: Terrain) -> float:
-    """Gravity the physics ran with, m/s^2."""
-    return terrain.gravity_m_s2 if config.gravity_m_s2 is None else float(config.gravity_m_s2)
+    """Gravity the physics runs with, m/s^2: ``--gravity``, else ``--body``'s, else the terrain's."""
+    if config.gravity_m_s2 is not None:
+        return float(config.gravity_m_s2)
+    return GRAVITY_M_S2[config.body] if config.body is not None else terrain.gravity_m_s2
 
 
 def mover_timestep(config: RunConfig) -> float:
@@ -298,7 +302,7 @@ def execute(
         )
         options = PhysicsOptions(
             controller=controller,
-            gravity_m_s2=config.gravity_m_s2,
+            gravity_m_s2=mover_gravity(config, terrain),
             timestep_s=mover_timestep(config),
         )
         mover = PhysicsMover(options=options, observers=observers, rover=make_rover(config.rover))

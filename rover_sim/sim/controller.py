@@ -1,7 +1,9 @@
-"""A waypoint follower: heading and speed feedback for a skid-steer rover.
+"""A waypoint follower: heading and speed feedback for a rover that steers its corner wheels.
 
 `drive_command` is a pure function of the rover's planar pose and the target: it returns
-the forward speed and turn rate to command, and whether the rover has arrived. Turning in
+the forward speed and turn rate to command, and whether the rover has arrived;
+`wheel_commands` turns those into each corner wheel's steering angle and every wheel's
+speed (Ackermann-style about the turn centre, on the spot when only turning). Turning in
 place first when the target is well off the nose keeps the path close to the straight
 line between waypoints, which is what the planner assumed.
 """

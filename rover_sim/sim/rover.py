@@ -40,6 +40,10 @@ class RoverSpec:
         friction: wheel-soil sliding friction coefficient (regolith: about tan 30-35°).
         motor_torque_limit_nm: peak torque of each wheel motor.
         motor_gain_nm_s: velocity-servo gain, torque per rad/s of speed error.
+        steer_gain_nm_per_rad: position-servo gain of each corner wheel's steering
+            actuator, torque per rad of steering-angle error.
+        steer_damping_nm_s: damping of the steering servo, torque per rad/s.
+        steer_torque_limit_nm: peak torque of each steering actuator.
     """
 
     chassis_size_m: tuple[float, float, float] = (0.42, 0.30, 0.10)
