@@ -18,6 +18,7 @@ Rows (each: reference time, ours, and the ratio reference / ours):
   default rover on the parabola, without and with rendering at the default frame rate.
 - ``campaign``: the paper's grid-mode campaign (180 trials, full BNN schedule) on 2
   workers, estimated from per-step times measured here (see `campaign_estimate`).
+- ``terrain``: wall time to build the generated lunar-6km crater, against 10 s.
 - ``memory``: peak resident memory of a physics run on lunar-6km at true scale (in a
   fresh process; a run of a few samples, since memory does not grow with the sample count
   beyond the logs), against the 2 GiB target.
@@ -361,6 +362,18 @@ def bench_memory(samples: int, seed_samples: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def bench_terrain_build(name: str) -> dict[str, Any]:
+    """Wall time to build a generated terrain (the crater and its field), against 10 s."""
+    from rover_sim.registry import make_terrain
+
+    started = time.perf_counter()
+    make_terrain(name)
+    return {
+        "name": f"terrain: {name} built from its generator",
+        "reference_s": None, "ours_s": time.perf_counter() - started, "ratio": None, "target_s": 10.0,
+    }  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--smoke", action="store_true", help="tiny versions of every row (CI)")
@@ -405,6 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     overhead = step_overhead()
     show(campaign_estimate(iterations, passes, scale=10_000 / iterations, overhead_s=overhead))
     show(bench_memory(samples=3, seed_samples=2) if smoke else bench_memory(samples=14, seed_samples=10))
+    show(bench_terrain_build("lunar-3km" if smoke else "lunar-6km"))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
     return 0

@@ -138,6 +138,7 @@ def test_the_shipped_smoke_campaign_loads():
     assert len(trials) == 16 and all(t.config.mode == "grid" for t in trials)
 
 
+@pytest.mark.slow
 def test_a_campaign_killed_with_sigkill_resumes_to_the_same_results(tmp_path):
     import os
     import signal

@@ -70,6 +70,7 @@ def test_grid_mode_still_replicates_the_paper(tmp_path):
     assert "physical distance" not in result.stdout
 
 
+@pytest.mark.slow
 def test_demo_runs_and_summarises(tmp_path):
     result = rover_sim("demo", "--out", str(tmp_path / "demo"), "--quiet")
     assert result.returncode == 0, result.stderr

@@ -136,6 +136,7 @@ def _campaign(tmp_path: Path) -> tuple[list[str], Path]:
             "--out", str(out)], out  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm", "sigkill"])
 def test_a_stopped_campaign_leaves_no_worker_behind_and_resumes(tmp_path, how):
     command, out = _campaign(tmp_path)

@@ -75,6 +75,7 @@ def _has_osmesa() -> bool:
     return ctypes.util.find_library("OSMesa") is not None
 
 
+@pytest.mark.slow
 def test_rendering_falls_back_to_osmesa_when_asked(tmp_path):
     if not _has_osmesa():
         assert not os.environ.get("CI"), "CI installs libosmesa6 (.ci/run); OSMesa must be testable there"
@@ -108,6 +109,7 @@ def test_without_any_gl_a_rendered_run_is_one_line_and_no_render_still_runs(tmp_
 SMOKE = ROOT / "scripts" / "campaigns" / "smoke.toml"
 
 
+@pytest.mark.slow
 def test_only_runs_a_subset_and_a_later_run_adds_the_rest(tmp_path):
     out = tmp_path / "c"
     first = _rover_sim("campaign", str(SMOKE), "--out", str(out), "--only", "terrains=parabola", "--only",

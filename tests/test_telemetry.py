@@ -470,3 +470,21 @@ def test_a_run_killed_with_sigkill_reads_back_to_its_last_sample(tmp_path, physi
 def _without_wall_time(samples: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Samples without their legs' wall-clock time, the one thing two equal runs differ in."""
     return [{**s, "leg": {k: v for k, v in s["leg"].items() if k != "wall_s"}} for s in samples]
+
+
+def test_sample_colours_in_the_log_follow_the_terrain_textures_scale(grid_run):
+    # One colour rule (terrains.colours): the log's sample spheres use the texture's range,
+    # the science values on the elevation nodes, not the planning cells' truth range
+    # (on the parabola the driving surface reaches a spacing past the cells, so the two differ).
+    from terrains.colours import science_colours, science_range
+
+    path, document = grid_run
+    terrain = make_terrain("parabola")
+    low, high = science_range(terrain)
+    assert high > max(terrain.truth) + 0.1, "the test needs a texture range wider than the truth's"
+    scenes = [m for topic, _, _, _, m in _messages(path) if topic == "/scene"]
+    spheres = next(e for e in scenes[-1]["entities"] if e["id"] == "samples")["spheres"]
+    values = [s["value"] for s in document["samples"]]
+    expected = science_colours(np.array(values), value_range=(low, high))
+    got = np.array([[s["color"]["r"], s["color"]["g"], s["color"]["b"]] for s in spheres])
+    np.testing.assert_allclose(got, expected, atol=5e-5)  # the log rounds colours to 4 decimals
