@@ -368,9 +368,10 @@ def bench_terrain_build(name: str) -> dict[str, Any]:
 
     started = time.perf_counter()
     make_terrain(name)
+    seconds = time.perf_counter() - started
     return {
         "name": f"terrain: {name} built from its generator",
-        "reference_s": None, "ours_s": time.perf_counter() - started, "ratio": None, "target_s": 10.0,
+        "reference_s": None, "ours_s": seconds, "ratio": None, "build_s": seconds, "target_s": 10.0,
     }  # fmt: skip
 
 

@@ -36,14 +36,17 @@ def assert_user_error(result: subprocess.CompletedProcess, *fragments: str) -> N
 
 
 def test_list_names_every_registered_thing():
-    import models
-    import strategies
-    import terrains
+    from rover_sim.registry import KINDS
 
     result = rover_sim("list")
     assert result.returncode == 0
-    for name in [*terrains.BUILTINS, *models.BUILTINS, *strategies.BUILTINS]:
-        assert re.search(rf"^\s+{re.escape(name)}\s", result.stdout, re.M), name
+    for heading in ("terrains:", "models:", "strategies:", "rovers:"):
+        assert re.search(rf"^{heading}$", result.stdout, re.M), heading
+    for registry in KINDS.values():
+        for name, plugin in registry.plugins().items():
+            assert re.search(
+                rf"^\s+{re.escape(name)}\s+{re.escape(plugin.description)}$", result.stdout, re.M
+            ), name
 
 
 def test_run_writes_metrics(tmp_path):

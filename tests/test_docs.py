@@ -96,3 +96,21 @@ def test_the_page_names_the_keys_the_issue_found_untested():
     documented = _documented()
     assert {"slip", "gravity_m_s2", "timestep_s", "null_reasons"} <= documented["physics"]
     assert {"cell", "reached", "rejected_waypoint"} <= documented["sample"]
+
+
+def test_the_readmes_mcap_table_is_the_logs_topics_and_schemas():
+    from rover_sim.records.film import RunFilm
+    from rover_sim.records.schemas import CAMERA_TOPIC_PREFIX, TOPIC_SCHEMAS
+
+    readme = (ROOT / "README.md").read_text()
+    documented = {}
+    for line in readme.splitlines():
+        if line.startswith("| `/"):
+            topics_cell, schemas_cell = line.strip("|").split("|")[:2]
+            topics = re.findall(r"`(/[^`]+)`", topics_cell)
+            schemas = re.findall(r"`([\w.]+)`", schemas_cell)
+            documented.update(
+                zip(topics, schemas * len(topics) if len(schemas) == 1 else schemas, strict=True)
+            )
+    cameras = {CAMERA_TOPIC_PREFIX + name: "foxglove.CompressedImage" for name in RunFilm.CAMERAS}
+    assert documented == {**TOPIC_SCHEMAS, **cameras}

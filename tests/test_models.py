@@ -213,17 +213,17 @@ def test_bad_training_data_raise_model_error(name: str) -> None:
     X, y = parabola_data(10)
     model = make(name)
     bad = [
-        (X[:, 0], y),  # 1-D inputs
-        (X[None], y),  # 3-D inputs
-        (X, y[:-1]),  # length mismatch
-        (X, y[:, None]),  # 2-D targets
-        (np.zeros((0, 2)), np.zeros(0)),  # no data
-        (np.where(np.eye(10, 2, dtype=bool), np.nan, X), y),  # NaN input
-        (X, np.where(np.arange(10) == 3, np.inf, y)),  # infinite target
-        (np.full((10, 2), "a"), y),  # not numbers
+        (X[:, 0], y, r"shape \(n, d\) with d >= 1, got shape \(10,\)"),  # 1-D inputs
+        (X[None], y, r"got shape \(1, 10, 2\)"),  # 3-D inputs
+        (X, y[:-1], r"targets must have shape \(10,\) to match X, got shape \(9,\)"),  # length mismatch
+        (X, y[:, None], r"got shape \(10, 1\)"),  # 2-D targets
+        (np.zeros((0, 2)), np.zeros(0), "at least one training point, got n = 0"),  # no data
+        (np.where(np.eye(10, 2, dtype=bool), np.nan, X), y, "inputs contain NaN or infinite"),  # NaN input
+        (X, np.where(np.arange(10) == 3, np.inf, y), "targets contain NaN or infinite"),  # infinite target
+        (np.full((10, 2), "a"), y, r"training inputs must be a numeric \(n, d\) array"),  # not numbers
     ]
-    for inputs, targets in bad:
-        with pytest.raises(ModelError):
+    for inputs, targets, message in bad:
+        with pytest.raises(ModelError, match=message):
             model.fit(inputs, targets)
 
 

@@ -377,7 +377,7 @@ def test_image_times_must_not_go_back_and_formats_are_foxglove_ones(tmp_path):
 
 
 def test_metadata_must_be_strings_and_summary_is_ours(tmp_path):
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="metadata record 'config' must map strings to strings"):
         McapRecorder(tmp_path / "a.mcap", metadata={"config": {"seed": 3}})  # type: ignore[dict-item]
     with pytest.raises(ValueError, match="summary"):
         McapRecorder(tmp_path / "b.mcap", metadata={"summary": {}})

@@ -50,9 +50,9 @@ def test_contract_the_rover_can_drive_everywhere_on_the_grid(terrain):
 def test_contract_terrains_are_frozen(terrain):
     with pytest.raises(dataclasses.FrozenInstanceError):
         terrain.name = "other"  # type: ignore[misc]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         terrain.truth[0] = 1.0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         terrain.elevation.values[0, 0] = 1.0
 
 
