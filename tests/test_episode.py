@@ -146,13 +146,11 @@ def test_a_bnn_run_is_deterministic_for_a_seed(tmp_path):
 def test_a_user_model_loads_from_a_file(tmp_path):
     import inspect
 
-    from tests import conftest
+    from rover_sim.testing import NearestSampleModel
 
-    (tmp_path / "nearest.py").write_text(
-        "import numpy as np\n\n\n" + inspect.getsource(conftest.NearestNeighbourModel)
-    )
+    (tmp_path / "nearest.py").write_text("import numpy as np\n\n\n" + inspect.getsource(NearestSampleModel))
     document = execute(
-        RunConfig(model=f"{tmp_path / 'nearest.py'}:NearestNeighbourModel", samples=12, mode="grid"), None
+        RunConfig(model=f"{tmp_path / 'nearest.py'}:NearestSampleModel", samples=12, mode="grid"), None
     )
-    assert document["model"].endswith("nearest.py:NearestNeighbourModel")
+    assert document["model"].endswith("nearest.py:NearestSampleModel")
     assert document["rms"][-1] is not None
