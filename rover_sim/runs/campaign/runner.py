@@ -185,6 +185,9 @@ def campaign_table(trials: list[Trial], out: Path) -> str:
             environments[id(document)] = trial.environment
     if not documents:
         return "no finished trials"
-    text = markdown_table(summarise(documents, environment=lambda d: environments[id(d)]))
+    from rover_sim.registry import label_order
+
+    rows = summarise(documents, environment=lambda d: environments[id(d)], order=label_order("strategy"))
+    text = markdown_table(rows)
     (out / "campaign.md").write_text(text + "\n")
     return text
