@@ -141,8 +141,9 @@ class Registry:
         """
         if not isinstance(name, str) or not name or ":" in name or "/" in name or name != name.strip():
             raise UserError(f"{self.kind} name {name!r} must be a non-empty word without ':' or '/'")
-        if name in self.plugins():
-            raise UserError(f"{self.kind} {name!r} is already registered ({self.plugins()[name].source})")
+        taken = self.plugins().get(name)
+        if taken is not None:
+            raise UserError(f"{self.kind} {name!r} is already registered ({taken.source})")
         if isinstance(target, str) and (":" not in target or not target.rpartition(":")[2].isidentifier()):
             raise UserError(f"{self.kind} {name!r}: target {target!r} is not of the form module:attribute")
         if not description:

@@ -26,10 +26,11 @@ import numpy as np
 
 from rover_sim.episode import run_episode
 from rover_sim.errors import USER_ERRORS
-from rover_sim.registry import KINDS, make_model, make_strategy, make_terrain
+from rover_sim.registry import KINDS, make_model, make_strategy, make_terrain, registry
 
 __all__ = [
     "CHECKS",
+    "NearestSampleModel",
     "assert_plugin",
     "check_plugin",
     "check_model",
@@ -216,8 +217,8 @@ def check_terrain(spec: str, options: Mapping[str, Any] | None = None) -> list[s
 
 
 def check_rover(spec: str, options: Mapping[str, Any] | None = None) -> list[str]:
-    """Build ``spec`` and set it down on flat ground in MuJoCo: positive sizes and masses,
-    and after two simulated seconds the rover stands upright on its wheels, at rest."""
+    """Build ``spec``: finite, non-negative sizes and masses, and on nearly flat ground in
+    MuJoCo a one-cell leg that arrives without a fault and without tilting past 10°."""
     if options:
         return [f"rover presets take no options, got {dict(options)}"]
     from rover_sim.sim.physics import PhysicsMover  # MuJoCo, only when a rover is checked
@@ -262,8 +263,6 @@ def check_plugin(kind: str, spec: str, options: Mapping[str, Any] | None = None)
     Raises:
         UserError: an unknown kind, or a spec that names nothing loadable.
     """
-    from rover_sim.registry import registry
-
     registry(kind)  # an unknown kind is a user error that lists the kinds
     return CHECKS[kind](spec, options)
 

@@ -132,13 +132,14 @@ def distance_3d(xy: np.ndarray, heights: np.ndarray) -> tuple[list[float | None]
         (lengths, reason): from the first stop whose height is unknown (NaN: a data hole
         or off the map) on, the lengths are None and ``reason`` says where; else None.
     """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     heights = np.asarray(heights, dtype=np.float64)
-    lengths = cumulative_path_length(np.column_stack([np.asarray(xy).reshape(-1, 2), heights])).tolist()
+    lengths = cumulative_path_length(np.column_stack([xy, heights])).tolist()
     unknown = np.flatnonzero(~np.isfinite(heights))
     if not len(unknown):
         return lengths, None
     first = int(unknown[0])
-    x, y = (float(v) for v in np.asarray(xy).reshape(-1, 2)[first])
+    x, y = (float(v) for v in xy[first])
     reason = (
         f"sample {first} stopped at ({x:.1f}, {y:.1f}) m, where the elevation has no data "
         "(a hole in the DEM or off its edge), so the 3D distance from there on is unknown"

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from rover_sim.errors import UserError
-from rover_sim.files import atomic_path
+from rover_sim.files import atomic_path, write_text_atomic
 from rover_sim.records.figures import new_figure, save_figure
 from rover_sim.records.tables import (
     environment_label,
@@ -321,8 +321,7 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
         captions = {p.name: p.stem.split("_", 1)[1].replace("_", " ") for p in written["figures"]}
         captions["fig09_training_time_per_sample.png"] += f" ({shown})"
         text += [f"- [{caption}]({name})" for name, caption in captions.items()] + [""]
-    with atomic_path(out / "summary.md", suffix=".md") as tmp:
-        tmp.write_text("\n".join(text))
+    write_text_atomic(out / "summary.md", "\n".join(text))
     written["summary_md"] = out / "summary.md"
     written["summary_csv"] = out / "summary.csv"
     written["trials_csv"] = out / "trials.csv"

@@ -45,10 +45,7 @@ def comparison_trials(
         raise UserError(f"a strategy is listed twice in {list(strategies)}")
     environment = base.terrain if base.dem is None else Path(base.dem).stem
     # Each strategy's options as its run will record them, for its label (AL-local, ...).
-    options = {
-        key: value for key, value in (("horizon", base.horizon), ("stride", base.stride)) if value is not None
-    }
-    labels = {s: options_of(make_strategy(s, **base.strategy_options, **options)) for s in strategies}
+    labels = {s: options_of(make_strategy(s, **base.resolved_strategy_options)) for s in strategies}
     trials = []
     for seed in seeds:
         for model in models:
@@ -92,14 +89,11 @@ def compare(
         for name in COMPARISON_FILES:
             (out / name).unlink(missing_ok=True)
     outcome = run_campaign(trials, out, workers=workers, progress=not quiet)
-    documents = [
-        json.loads(path.read_text())
-        for trial in trials
-        if (path := out / "trials" / trial.id / "metrics.json").exists()
-    ]
-    if not documents:
+    finished = [trial for trial in trials if (out / "trials" / trial.id / "metrics.json").exists()]
+    if not finished:
         return [], "no finished trials", outcome
-    labels = [strategy_label(d) for d in documents]
+    documents = [json.loads((out / "trials" / trial.id / "metrics.json").read_text()) for trial in finished]
+    labels = [trial.strategy_label for trial in finished]
     rows = summarise(documents, order=list(dict.fromkeys(labels)))
     text = markdown_table(rows)
     write_text_atomic(

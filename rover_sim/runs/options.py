@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -377,6 +378,15 @@ class RunConfig:
         given = {name: getattr(self, name) for name in GEOTIFF_OPTIONS if getattr(self, name) is not None}
         return {**self.terrain_options, **given}
 
+    @property
+    def resolved_strategy_options(self) -> dict[str, Any]:
+        """The strategy's options: ``strategy_options`` and ``horizon`` and ``stride`` where
+        set (they are strategy options; a strategy that lacks one rejects it)."""
+        given = {
+            name: getattr(self, name) for name in ("horizon", "stride") if getattr(self, name) is not None
+        }
+        return {**self.strategy_options, **given}
+
     def validate(self) -> None:
         """Check every option against its spec, then the rules between options.
 
@@ -404,6 +414,7 @@ def _value_type(annotation: Any) -> tuple[type, bool]:
     return (origin or annotation), False
 
 
+@functools.cache
 def run_options(config_type: type = RunConfig) -> tuple[RunOption, ...]:
     """The run options of ``config_type`` (`RunConfig` or a subclass), in field order."""
     hints = typing.get_type_hints(config_type)
@@ -450,15 +461,17 @@ def _in_range(spec: OptionSpec, value: Any) -> bool:
     return not (spec.high is not None and (value > spec.high or (spec.high_open and value == spec.high)))
 
 
-def check_value(run_option: RunOption, value: Any) -> None:
-    """One option's value against its type and range.
+def check_value(run_option: RunOption, value: Any, *, label: str | None = None) -> None:
+    """One option's value against its type and range; ``label`` names it in the error
+    (default `RunOption.label`, its flag and field).
 
     Raises:
         UserError: e.g. "--speed-limit (speed_limit_m_s) must be > 0 m/s, got -1.0".
     """
+    label = label or run_option.label
     wanted = _type_error(run_option, value)
     if wanted is not None:
-        raise UserError(f"{run_option.label} must be {wanted}, got {value!r}")
+        raise UserError(f"{label} must be {wanted}, got {value!r}")
     if value is None or run_option.type in (bool, dict, str) and run_option.spec.choices is None:
         return
     if not _in_range(run_option.spec, value):
@@ -469,7 +482,7 @@ def check_value(run_option: RunOption, value: Any) -> None:
                 f"unknown {run_option.name} {value!r}; expected one of {', '.join(run_option.spec.choices)}"
             )
         words = f"in {accepted}" if accepted.startswith(("(", "[")) else accepted
-        raise UserError(f"{run_option.label} must be {words}{unit}, got {value!r}")
+        raise UserError(f"{label} must be {words}{unit}, got {value!r}")
 
 
 def check_options(config: Any) -> None:
@@ -571,19 +584,14 @@ def add_flags(
             )
 
 
-def config_from_flags(args: argparse.Namespace, *, config_type: type = RunConfig, **fixed: Any) -> Any:
-    """The ``config_type`` that parsed flags describe; options not given keep their defaults.
-
-    ``fixed`` sets options that the command decides itself (``compare`` sets model,
-    strategy and seed per trial).
-    """
+def config_from_flags(args: argparse.Namespace, *, config_type: type = RunConfig) -> Any:
+    """The ``config_type`` that parsed flags describe; options not given keep their defaults."""
     values: dict[str, Any] = {}
     for run_option in run_options(config_type):
         given = getattr(args, run_option.name, None)
         if given is None:
             continue
         values[run_option.name] = parse_key_values(given) if run_option.spec.key_values else given
-    values.update(fixed)
     return config_type(**values)
 
 
@@ -602,14 +610,9 @@ def campaign_value(run_option: RunOption, value: Any, where: str) -> Any:
         UserError: "FILE: 'samples' must be a whole number, got 'many'" and the like.
     """
     try:
-        check_value(
-            dataclasses.replace(run_option, spec=dataclasses.replace(run_option.spec, flag=None)), value
-        )
+        check_value(run_option, value, label=repr(run_option.name))
     except UserError as error:
-        message = str(error)
-        if message.startswith(run_option.name):
-            message = repr(run_option.name) + message[len(run_option.name) :]
-        raise UserError(f"{where}: {message}") from None
+        raise UserError(f"{where}: {error}") from None
     return value
 
 

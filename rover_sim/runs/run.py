@@ -215,8 +215,9 @@ def run_metadata(
     return {"config": settings, "versions": versions}
 
 
-def build_parts(config: RunConfig, terrain: Terrain) -> tuple[int, Any, Any]:
-    """The sample count, strategy and model of ``config`` on ``terrain``, checked.
+def build_parts(config: RunConfig, terrain: Terrain) -> tuple[int, Any, Any, Any]:
+    """The sample count, strategy, model and rover (physics mode; else None) of ``config``
+    on ``terrain``, checked.
 
     Raises:
         UserError (or another user-error type): a bad count, name or option.
@@ -226,18 +227,12 @@ def build_parts(config: RunConfig, terrain: Terrain) -> tuple[int, Any, Any]:
         raise UserError(
             f"samples={samples} is more than the {terrain.num_cells} planning cells of {terrain.name!r}"
         )
-    # --horizon and --stride are strategy options; a strategy that lacks one rejects it.
-    strategy_options = dict(config.strategy_options)
-    for key, value in (("horizon", config.horizon), ("stride", config.stride)):
-        if value is not None:
-            strategy_options[key] = value
     strategy = make_strategy(
-        config.strategy, offered={"stride": terrain.science_blind_stride}, **strategy_options
+        config.strategy, offered={"stride": terrain.science_blind_stride}, **config.resolved_strategy_options
     )
     model = make_model(config.model, seed=config.seed, **config.model_options)
-    if config.mode == "physics":
-        make_rover(config.rover)  # a bad rover name is an error now, before the run starts
-    return samples, strategy, model
+    rover = make_rover(config.rover) if config.mode == "physics" else None
+    return samples, strategy, model, rover
 
 
 def execute(
@@ -261,7 +256,7 @@ def execute(
     if out is not None and not overwrite:
         prepare_out_dir(out, overwrite=False, check_only=True)  # refuse early, before the work below
     terrain = terrain if terrain is not None else load_terrain(config)
-    samples, strategy, model = build_parts(config, terrain)
+    samples, strategy, model, rover = build_parts(config, terrain)
     if record and out is not None and config.render and config.mode == "physics":
         from rover_sim.records.render import require_rendering
 
@@ -305,7 +300,7 @@ def execute(
             gravity_m_s2=mover_gravity(config, terrain),
             timestep_s=mover_timestep(config),
         )
-        mover = PhysicsMover(options=options, observers=observers, rover=make_rover(config.rover))
+        mover = PhysicsMover(options=options, observers=observers, rover=rover)
     try:
         result = run_episode(
             terrain,

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from rover_sim.errors import UserError
-from rover_sim.files import write_json_atomic
+from rover_sim.files import write_json_atomic, write_text_atomic
 from rover_sim.runs.campaign.backends import BACKENDS, local_results, ray_results
 from rover_sim.runs.campaign.spec import Trial
 
@@ -189,5 +189,5 @@ def campaign_table(trials: list[Trial], out: Path) -> str:
 
     rows = summarise(documents, environment=lambda d: environments[id(d)], order=label_order("strategy"))
     text = markdown_table(rows)
-    (out / "campaign.md").write_text(text + "\n")
+    write_text_atomic(out / "campaign.md", text + "\n")
     return text

@@ -213,10 +213,9 @@ def load_campaign(path: str | Path) -> list[Trial]:
 
 
 def terrain_key(config: RunConfig) -> str:
-    """Trials with equal keys run on equal terrains."""
-    return json.dumps(
-        [config.terrain, config.terrain_options, config.world_scale], sort_keys=True, default=str
-    )
+    """Trials with equal keys run on equal terrains (`rover_sim.runs.run.load_terrain`'s inputs)."""
+    inputs = [config.terrain, config.dem, config.science, config.resolved_terrain_options, config.world_scale]
+    return json.dumps(inputs, sort_keys=True, default=str)
 
 
 def preflight(trials: list[Trial], path: Path | str) -> None:

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rover_sim.files import atomic_path
+from rover_sim.files import write_text_atomic
 from rover_sim.runs.campaign.spec import Trial, terrain_key
 from rover_sim.runs.options import RunConfig
 
@@ -53,8 +53,9 @@ def _execute_trial(
 
 
 def record_failure(trials_dir: Path, record: dict[str, Any]) -> None:
-    with atomic_path(trials_dir / f"{record['id']}.failed.json") as tmp:
-        tmp.write_text(json.dumps(record, indent=1, default=str) + "\n")
+    write_text_atomic(
+        trials_dir / f"{record['id']}.failed.json", json.dumps(record, indent=1, default=str) + "\n"
+    )
 
 
 def _run_trial(
