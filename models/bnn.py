@@ -62,6 +62,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from models import numerics
 from models.base import Model, ModelError, as_inputs, as_training_data, check_int, check_real
 
 __all__ = ["BNNModel"]
@@ -588,10 +589,11 @@ class BNNModel(Model):
         m = X.shape[0]
         if m == 0:
             return np.zeros(0), np.zeros(0)
+        numerics.warn_if_not_in_force()
         blocks = self._layout.blocks(self._params)
         inputs = _with_bias_row(X.shape[1], m, 1.0, torch.from_numpy(X).to(_DTYPE).t())
         p = self.dropout
-        with torch.no_grad():
+        with torch.no_grad(), numerics.model_threads():
             # The first layer sees the same inputs in every pass: compute it once.
             first = torch.mm(blocks[0], inputs).sigmoid_()
             if p == 0.0:
@@ -615,6 +617,14 @@ def _train_side_by_side(
 ) -> list[ModelError | None]:
     """``iterations`` Adam steps for each network (prepared, of one layout and schedule) on
     its data, all in one loop; per network, None or the error that its divergence raises."""
+    numerics.warn_if_not_in_force()
+    with numerics.model_threads():
+        return _train(networks, xs, targets)
+
+
+def _train(
+    networks: list[BNNModel], xs: list[torch.Tensor], targets: list[torch.Tensor]
+) -> list[ModelError | None]:
     first = networks[0]
     layout = first._layout
     assert layout is not None

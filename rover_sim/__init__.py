@@ -9,6 +9,10 @@ import os as _os
 # imported, so this must happen before any module of this package imports them.
 _os.environ.setdefault("MUJOCO_GL", "egl")
 
+# The models' numerical mode (one set of torch kernels on every x86-64 machine) must be in
+# the environment before torch's first arithmetic: importing `models` puts it there.
+import models as _models  # noqa: E402, F401
+
 
 def _register_environment() -> None:
     """Register ``rover_sim/Explore-v0`` with Gymnasium when it is installed (the extra

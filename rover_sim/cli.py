@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import errno
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -190,6 +191,19 @@ def _list(args: argparse.Namespace) -> int:
     print(
         f"check a plugin: rover-sim check KIND SPEC; run options ({len(run_options())}): rover-sim run --help"
     )
+    return 0
+
+
+def _numerics(args: argparse.Namespace) -> int:
+    from models.numerics import describe_machine
+
+    described = describe_machine()
+    if args.json:
+        print(json.dumps(described, indent=1))
+        return 0
+    for key, value in described.items():
+        shown = " ".join(value) if isinstance(value, list) else value
+        print(f"{key:>18}: {shown}")
     return 0
 
 
@@ -429,6 +443,11 @@ def _parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     listing = commands.add_parser("list", help="list terrains, models and strategies")
     listing.set_defaults(handler=_list)
+    numerics = commands.add_parser(
+        "numerics", help="where this runs: CPU, vector extensions, torch's BLAS and the numerical mode"
+    )
+    numerics.add_argument("--json", action="store_true", help="as a JSON object")
+    numerics.set_defaults(handler=_numerics)
     run = commands.add_parser("run", help="run one exploration episode into --out DIR")
     _add_run_options(run)
     run.add_argument(
@@ -544,6 +563,11 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad input, 130 interrupted)."""
     args = _parser().parse_args(argv)
+    from models.numerics import setting_error
+
+    if (error := setting_error()) is not None:
+        print(f"rover-sim: error: {error}", file=sys.stderr)
+        return 2
     _stop_on_sigterm()
     try:
         return int(args.handler(args))

@@ -14,6 +14,18 @@ from rover_sim.testing import NearestSampleModel
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+def pytest_report_header(config):  # type: ignore[no-untyped-def]
+    """Where the tests run and in which numerical mode, so that a failure can be read at once."""
+    from models.numerics import describe_machine
+
+    d = describe_machine()
+    return (
+        f"rover-sim numerics: {d['cpu']} ({d['architecture']}; {' '.join(d['vector_extensions'])}), "
+        f"torch {d['torch']}, {d['blas']} branch {d['mkl_branch']}, kernels {d['cpu_capability']}, "
+        f"mode {d['mode']} ({'in force' if d['in_force'] else 'NOT in force: ' + str(d['why_not'])})"
+    )
+
+
 #: A model with exactly what the README asks of one (fit and predict), instant.
 NearestNeighbourModel = NearestSampleModel
 

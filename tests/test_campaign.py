@@ -48,6 +48,12 @@ def assert_same_trials(first: Path, second: Path, names, *, predictions: bool = 
     for name in names:
         a = json.loads((first / "trials" / name / "metrics.json").read_text())
         b = json.loads((second / "trials" / name / "metrics.json").read_text())
+        # Each worker (a local process, a Ray task) computed in the exact numerical mode.
+        for document in (a, b):
+            assert document["numerics"]["mode"] == "exact" and document["numerics"]["in_force"], (
+                name,
+                document["numerics"],
+            )
         assert {k: v for k, v in a.items() if k not in TIMING} == {
             k: v for k, v in b.items() if k not in TIMING
         }, name

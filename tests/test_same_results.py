@@ -1,14 +1,18 @@
 """The same command with the same seed gives the same ``metrics.json``, timings aside.
 
 The records in ``tests/data/same_results/`` were made by the code before ``rover_sim`` was
-split into layers (commit abc1992), with the commands below. A change that means to alter
-results rerecords them on purpose and says so in its commit::
+split into layers (commit abc1992), with the commands below; the two BNN records were made
+again in the exact numerical mode (`models.numerics`), each saying where in ``recorded_on``.
+A change that means to alter results rerecords them on purpose and says so in its commit::
 
-    python tests/test_same_results.py --record
+    python tests/test_same_results.py --record [CASE ...]
 
 Discrete results (cells, reached flags, faults, counts) must match exactly; floats within
-a relative 1e-9, so that a rebuilt BLAS or a CPU with other vector units may differ in the
-last bits without failing, while any change of behaviour does.
+a relative 1e-9 on x86-64. In the exact mode the BNN's numbers are the same bits on every
+x86-64 machine; the GP's float64 fits may differ in their last bits between BLAS builds and
+CPUs, which 1e-9 absorbs while any change of behaviour fails. On other architectures
+(aarch64) the BNN's float32 training differs in about the seventh digit: there the BNN
+records are held to `OTHER_ARCHITECTURE_TOLERANCE`.
 """
 
 from __future__ import annotations
@@ -56,8 +60,11 @@ CASES: dict[str, list[str]] = {
     ],
 }  # fmt: skip
 
-#: Keys that measure the machine, not the run.
-TIMING_KEYS = {"wall_seconds", "fit_seconds", "predict_seconds", "wall_s", "rover_sim_version"}
+#: Keys that measure the machine, not the run (the numerical mode is held to its promise by
+#: tests/test_numerics.py).
+TIMING_KEYS = {
+    "wall_seconds", "fit_seconds", "predict_seconds", "wall_s", "rover_sim_version", "numerics", "recorded_on",
+}  # fmt: skip
 
 
 def _run(name: str, out: Path) -> dict:
@@ -148,7 +155,7 @@ def _differences(expected, actual, where: str = "") -> list[str]:  # type: ignor
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_a_run_gives_the_recorded_metrics(name, tmp_path):
-    expected = json.loads((RECORDS / f"{name}.json").read_text())
+    expected = _without_timings(json.loads((RECORDS / f"{name}.json").read_text()))
     differences = _differences(expected, _run(name, tmp_path / name))
     assert not differences, f"{name}: {len(differences)} differences, first: {differences[:5]}"
 
@@ -161,12 +168,20 @@ def test_the_comparison_sees_a_change():
     assert _differences(record, {"samples": [{"cell": 3, "xy": [1.0, 2.0]}], "rms": [0.5, 0.5]})
 
 
-if __name__ == "__main__" and sys.argv[1:] == ["--record"]:
+if __name__ == "__main__" and sys.argv[1:2] == ["--record"]:
     import tempfile
 
+    from models.numerics import describe_machine
+
+    chosen = sys.argv[2:] or list(CASES)
+    unknown = sorted(set(chosen) - set(CASES))
+    if unknown:
+        sys.exit(f"unknown cases {unknown}; the cases are: {', '.join(CASES)}")
     RECORDS.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as folder:
-        for case in CASES:
+        for case in chosen:
             document = _run(case, Path(folder) / case)
+            # Where it was recorded, for the reader (not compared: it describes the machine).
+            document["recorded_on"] = describe_machine()
             (RECORDS / f"{case}.json").write_text(json.dumps(document, indent=1) + "\n")
             print(f"recorded {case}")

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from models import numerics
 from rover_sim.episode import Episode, EpisodeCallback, EpisodeResult, Fitter, Sample
 from rover_sim.episode.metrics import budget_metrics, null_non_finite, physical_metrics
 from rover_sim.errors import UserError
@@ -122,6 +123,9 @@ def metrics_document(
         "compute_flop": [s.compute_flop for s in result.samples],
         # The terrain's map projection (a GeoTIFF's, the lunar swath's); None: no map.
         "projection": None if terrain.projection is None else terrain.projection.as_dict(),
+        # The numerical mode the models computed in: whether this run's numbers are the ones
+        # every x86-64 machine gets for its seed.
+        "numerics": numerics.current().as_dict(),
     }
     if config.mode == "physics":
         physical = physical_metrics([s.leg for s in result.samples], index)

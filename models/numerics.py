@@ -1,0 +1,307 @@
+"""One numerical mode for the models' arithmetic, so that a seed gives the same numbers on
+every x86-64 machine, Intel or AMD, with or without AVX-512.
+
+Why a mode is needed. torch's CPU kernels are chosen by the processor they run on:
+
+* MKL, torch's BLAS on x86-64, dispatches its matrix products to code tuned for the CPU
+  (AVX-512 on recent Intel Xeons, AVX2 kernels of its own on AMD). The kernels sum in
+  different orders, so a float32 product differs in its last bits, and the BNN's 10,000
+  Adam steps carry that to the seventh or eighth digit of its predictions.
+* ATen's element-wise and reduction kernels are compiled once per vector width and picked
+  at the first call (``torch.backends.cpu.get_cpu_capability()``). The width decides which
+  elements fall into a loop's scalar tail, which rounds differently from the vector body.
+* How many threads split a tensor moves those tails too, and MKL's reproducibility
+  guarantees hold for a fixed thread count only.
+
+The ``exact`` mode (the default) removes all three:
+
+* MKL's Conditional Numerical Reproducibility branch ``COMPATIBLE`` (SSE2 without the
+  approximate ``rcpps``/``rsqrtps`` instructions). It is the one branch that Intel
+  documents to give the same results on Intel and non-Intel processors alike: the
+  oneMKL Developer Guide, "Specifying Code Branches" and "Getting Started with Conditional
+  Numerical Reproducibility" (branches other than AUTO and COMPATIBLE are for Intel CPUs;
+  on others MKL silently falls back to AUTO, whose kernels are the CPU's own).
+* ATen's AVX2 kernels (``ATEN_CPU_CAPABILITY=avx2``), so that an AVX-512 machine runs the
+  same vector code, tails included, as an AVX2 one. Plain IEEE arithmetic and the same
+  instructions give the same bits on every vendor's AVX2 (no approximate reciprocals are
+  used by these kernels).
+* One intra-op thread for the BNN's training and prediction (`model_threads`), whatever
+  the machine's core count or ``torch.set_num_threads``.
+
+Both library settings must be in place before torch's first matrix product and first
+dispatched kernel: they are read once per process. Importing `models` (which `rover_sim`
+does first) sets them in the environment, which child processes (campaign workers, Ray
+tasks) inherit. Code that runs torch arithmetic before importing `models` gets the
+library defaults; `current()` says so (``in_force`` False, with the reason), a BNN fit
+warns once, and every run's ``metrics.json`` records it.
+
+``ROVER_SIM_NUMERICS=fast`` leaves torch's defaults alone (the CPU's own kernels and its
+thread count) and trades the cross-machine equality for speed; results are then still
+deterministic on one machine with one thread count. On other architectures (aarch64:
+Linux ARM, Apple silicon) there is no MKL; the exact mode still pins the BNN's threads, so
+a seed gives the same bits on one machine, and its results differ from the x86-64 ones in
+about the seventh significant digit.
+
+``rover-sim numerics`` prints the CPU, its vector extensions, the BLAS and the mode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import dataclasses
+import os
+import platform
+import re
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "MODES",
+    "MODE_VARIABLE",
+    "Numerics",
+    "configure",
+    "current",
+    "describe_machine",
+    "model_threads",
+    "setting_error",
+    "warn_if_not_in_force",
+]
+
+#: The environment variable that chooses the mode, and its values (the first is the default).
+MODE_VARIABLE = "ROVER_SIM_NUMERICS"
+MODES = ("exact", "fast")
+
+#: The exact mode's settings.
+MKL_BRANCH = "COMPATIBLE"
+ATEN_CAPABILITY = "avx2"
+MODEL_THREADS = 1
+
+#: MKL's CNR branch codes (mkl_cbwr.h), as `mkl_cbwr_get(MKL_CBWR_BRANCH)` returns them.
+_MKL_CBWR_BRANCH = 1
+_MKL_BRANCH_NAMES = {
+    0: "OFF", 1: "OFF", 2: "AUTO", 3: "COMPATIBLE", 4: "SSE2", 6: "SSSE3", 7: "SSE4_1", 8: "SSE4_2",
+    9: "AVX", 10: "AVX2", 11: "AVX512_MIC", 12: "AVX512", 13: "AVX512_MIC_E1", 14: "AVX512_E1",
+}  # fmt: skip
+_MKL_STRICT = 0x10000
+
+#: The vector extensions worth naming when saying where a run ran (Linux /proc/cpuinfo flags).
+_VECTOR_FLAGS = (
+    "sse2", "sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni",
+    "avx512_bf16", "amx_tile", "asimd", "sve", "sve2",
+)  # fmt: skip
+
+_X86_64 = {"x86_64", "amd64"}
+
+
+def _mode() -> str:
+    value = os.environ.get(MODE_VARIABLE, MODES[0]).strip().lower() or MODES[0]
+    return value if value in MODES else MODES[0]  # a bad value is reported, the safe mode kept
+
+
+def setting_error() -> str | None:
+    """A message naming a bad ``ROVER_SIM_NUMERICS`` value and the accepted ones, or None."""
+    raw = os.environ.get(MODE_VARIABLE)
+    if raw is None or raw.strip().lower() in (*MODES, ""):
+        return None
+    return f"{MODE_VARIABLE}={raw!r} is not a numerical mode; use one of: {', '.join(MODES)} (default {MODES[0]})"
+
+
+def _cpu_flags() -> set[str]:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return set()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            return set(value.split())
+    return set()
+
+
+def _is_x86_64() -> bool:
+    return platform.machine().lower() in _X86_64
+
+
+def configure() -> None:
+    """Put the mode's library settings in the environment, for this process's first torch
+    arithmetic and for every child process. Imports nothing; safe to call again."""
+    if _mode() != "exact" or not _is_x86_64():
+        return
+    os.environ["MKL_CBWR"] = MKL_BRANCH
+    flags = _cpu_flags()
+    # Without /proc/cpuinfo (not Linux) the capability is left to torch, and `current`
+    # reports whether it is the one the mode needs. ATen would run AVX2 code on a CPU
+    # without it if told to, so it is only told where the CPU has it.
+    if {"avx2", "fma"} <= flags:
+        os.environ["ATEN_CPU_CAPABILITY"] = ATEN_CAPABILITY
+
+
+@dataclasses.dataclass(frozen=True)
+class Numerics:
+    """The numerical mode this process computes in (``metrics.json``'s ``numerics``)."""
+
+    mode: str
+    #: ``platform.machine()``: exact results are shared by machines of one architecture.
+    architecture: str
+    #: torch's BLAS, e.g. "MKL 2024.2" (from ``torch.__config__.show()``).
+    blas: str
+    #: MKL's reproducibility branch in force ("COMPATIBLE"; "OFF": none), None without MKL.
+    mkl_branch: str | None
+    #: ATen's CPU capability in force ("AVX2", "AVX512", "DEFAULT", ...).
+    cpu_capability: str
+    #: torch threads the BNN trains and predicts on (None: whatever torch is set to).
+    model_threads: int | None
+    #: Whether every setting of the mode that applies to this machine is in force.
+    in_force: bool
+    #: Why not, when not; None otherwise.
+    why_not: str | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _torch_library() -> ctypes.CDLL | None:
+    import torch
+
+    folder = Path(torch.__file__).parent / "lib"
+    for candidate in sorted(folder.glob("libtorch_cpu.*")):
+        with contextlib.suppress(OSError):
+            return ctypes.CDLL(str(candidate))  # the copy torch loaded: same soname
+    return None
+
+
+def _mkl_branch() -> str | None:
+    """MKL's CNR branch in force, or None if torch has no MKL or does not export the query.
+    (Asking fixes the branch for the process: call it only once torch is configured.)"""
+    import torch
+
+    if not torch.backends.mkl.is_available():
+        return None
+    library = _torch_library()
+    query = getattr(library, "mkl_serv_cbwr_get", None) if library is not None else None
+    if query is None:
+        return None
+    query.restype, query.argtypes = ctypes.c_int, [ctypes.c_int]
+    code = int(query(_MKL_CBWR_BRANCH))
+    name = _MKL_BRANCH_NAMES.get(code & ~_MKL_STRICT, f"code {code}")
+    return name + (",STRICT" if code & _MKL_STRICT else "")
+
+
+def _blas() -> str:
+    import torch
+
+    shown = torch.__config__.show()
+    match = re.search(r"Math Kernel Library Version (\d+\.\d+)", shown)
+    if match:
+        return f"MKL {match.group(1)}"
+    match = re.search(r"BLAS_INFO=(\w+)", shown)
+    return match.group(1) if match else "unknown"
+
+
+_CURRENT: Numerics | None = None
+
+
+def current() -> Numerics:
+    """The mode in force in this process (fixed at torch's first arithmetic, so computed once)."""
+    global _CURRENT
+    if _CURRENT is None:
+        import torch
+
+        mode = _mode()
+        branch = _mkl_branch()
+        capability = torch.backends.cpu.get_cpu_capability()
+        reasons = []
+        if error := setting_error():
+            reasons.append(error)
+        if mode == "exact" and _is_x86_64():
+            if branch is None:
+                reasons.append(
+                    f"torch's BLAS is {_blas()}, not MKL, so MKL's {MKL_BRANCH} branch cannot be set"
+                )
+            elif branch != MKL_BRANCH:
+                reasons.append(
+                    f"MKL's reproducibility branch is {branch}, not {MKL_BRANCH}: torch ran a matrix "
+                    "product before `models` was imported (or MKL_CBWR was changed)"
+                )
+            if capability != ATEN_CAPABILITY.upper():
+                reasons.append(
+                    f"torch's CPU capability is {capability}, not {ATEN_CAPABILITY.upper()}: torch ran a "
+                    "kernel before `models` was imported, or this CPU lacks AVX2 and FMA"
+                )
+        _CURRENT = Numerics(
+            mode=mode,
+            architecture=platform.machine(),
+            blas=_blas(),
+            mkl_branch=branch,
+            cpu_capability=capability,
+            model_threads=MODEL_THREADS if mode == "exact" else None,
+            in_force=not reasons,
+            why_not="; ".join(reasons) or None,
+        )
+    return _CURRENT
+
+
+_WARNED = False
+
+
+def warn_if_not_in_force() -> None:
+    """Warn once per process when the exact mode was asked for but is not in force."""
+    global _WARNED
+    state = current()
+    if _WARNED or state.mode != "exact" or state.in_force:
+        return
+    _WARNED = True
+    warnings.warn(
+        f"rover-sim's exact numerical mode is not in force ({state.why_not}); results may differ "
+        f"from other machines' in the last digits. Import rover_sim or models before running torch "
+        f"code, or set {MODE_VARIABLE}=fast to choose the library defaults.",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+
+
+@contextlib.contextmanager
+def model_threads() -> Iterator[None]:
+    """Run the enclosed torch work on the mode's thread count (exact: one), then restore."""
+    threads = current().model_threads
+    if threads is None:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    if before == threads:
+        yield
+        return
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def describe_machine() -> dict[str, Any]:
+    """Where this process runs: CPU model, vector extensions, torch, BLAS and the mode."""
+    import torch
+
+    model = "unknown"
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() in ("model name", "Model", "CPU part") and value.strip():
+                model = value.strip()
+                break
+    if model == "unknown":
+        model = platform.processor() or platform.machine()
+    flags = _cpu_flags()
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "vector_extensions": [flag for flag in _VECTOR_FLAGS if flag in flags],
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        **current().as_dict(),
+    }
