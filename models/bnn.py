@@ -23,6 +23,9 @@ Choices made here, where the paper leaves them open:
   one for the initial weights and the training dropout masks, one (re-seeded at every
   `predict`) for the Monte Carlo masks. `predict` is therefore a pure function of the
   current weights and does not perturb later training. torch's global RNG is never used.
+* Training and prediction run in the numerical mode of `models.numerics`: by default on
+  one torch thread, with kernels that round alike on every x86-64 CPU, so that a seed gives
+  the same bits on every machine (float32 rounding differences grow over 10,000 steps).
 
 Speed. The paper spends 10,000 Adam steps per sample, so the training loop dominates a
 campaign's cost. For a network this small, per-operation overhead rather than arithmetic

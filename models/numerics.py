@@ -35,12 +35,15 @@ tasks) inherit. Code that runs torch arithmetic before importing `models` gets t
 library defaults; `current()` says so (``in_force`` False, with the reason), a BNN fit
 warns once, and every run's ``metrics.json`` records it.
 
-``ROVER_SIM_NUMERICS=fast`` leaves torch's defaults alone (the CPU's own kernels and its
-thread count) and trades the cross-machine equality for speed; results are then still
-deterministic on one machine with one thread count. On other architectures (aarch64:
-Linux ARM, Apple silicon) there is no MKL; the exact mode still pins the BNN's threads, so
-a seed gives the same bits on one machine, and its results differ from the x86-64 ones in
-about the seventh significant digit.
+``ROVER_SIM_NUMERICS=fast`` trades the equality between machines for speed: MKL keeps the
+CPU's own kernels in its reproducible mode (branch ``AUTO``: "fixed cache sizes,
+deterministic reductions and static scheduling"), torch its own vector width, and the BNN
+still trains on one thread. A seed then gives the same bits on one machine, alone or in
+lockstep, on any thread count, but other CPUs differ in the last digits. (Without MKL's
+reproducible mode at all, networks trained in lockstep do not match their lone fits on
+AMD CPUs.) On other architectures (aarch64: Linux ARM, Apple silicon) there is no MKL; both
+modes pin the BNN's threads, so a seed gives the same bits on one machine, and its results
+differ from the x86-64 ones in about the seventh significant digit.
 
 ``rover-sim numerics`` prints the CPU, its vector extensions, the BLAS and the mode.
 """
@@ -74,8 +77,9 @@ __all__ = [
 MODE_VARIABLE = "ROVER_SIM_NUMERICS"
 MODES = ("exact", "fast")
 
-#: The exact mode's settings.
-MKL_BRANCH = "COMPATIBLE"
+#: The modes' settings: MKL's reproducibility branch (x86-64), torch's vector kernels (the
+#: exact mode's; the fast mode keeps the CPU's), and the BNN's threads.
+MKL_BRANCHES = {"exact": "COMPATIBLE", "fast": "AUTO"}
 ATEN_CAPABILITY = "avx2"
 MODEL_THREADS = 1
 
@@ -128,9 +132,12 @@ def _is_x86_64() -> bool:
 def configure() -> None:
     """Put the mode's library settings in the environment, for this process's first torch
     arithmetic and for every child process. Imports nothing; safe to call again."""
-    if _mode() != "exact" or not _is_x86_64():
+    mode = _mode()
+    if not _is_x86_64():
         return
-    os.environ["MKL_CBWR"] = MKL_BRANCH
+    os.environ["MKL_CBWR"] = MKL_BRANCHES[mode]
+    if mode != "exact":
+        return
     flags = _cpu_flags()
     # Without /proc/cpuinfo (not Linux) the capability is left to torch, and `current`
     # reports whether it is the one the mode needs. ATen would run AVX2 code on a CPU
@@ -152,8 +159,8 @@ class Numerics:
     mkl_branch: str | None
     #: ATen's CPU capability in force ("AVX2", "AVX512", "DEFAULT", ...).
     cpu_capability: str
-    #: torch threads the BNN trains and predicts on (None: whatever torch is set to).
-    model_threads: int | None
+    #: torch threads the BNN trains and predicts on.
+    model_threads: int
     #: Whether every setting of the mode that applies to this machine is in force.
     in_force: bool
     #: Why not, when not; None otherwise.
@@ -216,16 +223,16 @@ def current() -> Numerics:
         reasons = []
         if error := setting_error():
             reasons.append(error)
-        if mode == "exact" and _is_x86_64():
+        wanted = MKL_BRANCHES[mode]
+        if _is_x86_64():
             if branch is None:
+                reasons.append(f"torch's BLAS is {_blas()}, not MKL, so MKL's {wanted} branch cannot be set")
+            elif branch != wanted:
                 reasons.append(
-                    f"torch's BLAS is {_blas()}, not MKL, so MKL's {MKL_BRANCH} branch cannot be set"
-                )
-            elif branch != MKL_BRANCH:
-                reasons.append(
-                    f"MKL's reproducibility branch is {branch}, not {MKL_BRANCH}: torch ran a matrix "
+                    f"MKL's reproducibility branch is {branch}, not {wanted}: torch ran a matrix "
                     "product before `models` was imported (or MKL_CBWR was changed)"
                 )
+        if mode == "exact" and _is_x86_64():
             if capability != ATEN_CAPABILITY.upper():
                 reasons.append(
                     f"torch's CPU capability is {capability}, not {ATEN_CAPABILITY.upper()}: torch ran a "
@@ -237,7 +244,7 @@ def current() -> Numerics:
             blas=_blas(),
             mkl_branch=branch,
             cpu_capability=capability,
-            model_threads=MODEL_THREADS if mode == "exact" else None,
+            model_threads=MODEL_THREADS,
             in_force=not reasons,
             why_not="; ".join(reasons) or None,
         )
@@ -248,16 +255,16 @@ _WARNED = False
 
 
 def warn_if_not_in_force() -> None:
-    """Warn once per process when the exact mode was asked for but is not in force."""
+    """Warn once per process when the numerical mode asked for is not in force."""
     global _WARNED
     state = current()
-    if _WARNED or state.mode != "exact" or state.in_force:
+    if _WARNED or state.in_force:
         return
     _WARNED = True
     warnings.warn(
-        f"rover-sim's exact numerical mode is not in force ({state.why_not}); results may differ "
-        f"from other machines' in the last digits. Import rover_sim or models before running torch "
-        f"code, or set {MODE_VARIABLE}=fast to choose the library defaults.",
+        f"rover-sim's {state.mode} numerical mode is not in force ({state.why_not}); results may "
+        "differ from other runs' in the last digits (lockstep from alone, one machine from another). "
+        "Import rover_sim or models before running torch code.",
         RuntimeWarning,
         stacklevel=3,
     )
@@ -265,11 +272,8 @@ def warn_if_not_in_force() -> None:
 
 @contextlib.contextmanager
 def model_threads() -> Iterator[None]:
-    """Run the enclosed torch work on the mode's thread count (exact: one), then restore."""
+    """Run the enclosed torch work on the mode's thread count (one), then restore the caller's."""
     threads = current().model_threads
-    if threads is None:
-        yield
-        return
     import torch
 
     before = torch.get_num_threads()

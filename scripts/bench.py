@@ -12,8 +12,10 @@ Rows (each: reference time, ours, and the ratio reference / ours):
   1,000 MC-dropout passes on the grid): an eager torch loop as the paper's code runs it
   (``nn.Sequential`` with ``nn.Dropout``, autograd, ``torch.optim.Adam``) against the
   default model, same architecture, iterations and data, 10 seeds, with the grid RMS of
-  both and whether a two-sample test can tell them apart (``quality_ok``); a second row
-  times a lone step on two threads (2 seeds).
+  both and whether a two-sample test can tell them apart (``quality_ok``); then the
+  same step in the exact numerical mode (the default) against the fast one, alone (3
+  seeds) and per network of a lockstep group, each in a fresh process: what the same bits
+  on every machine cost.
 - ``physics``: simulated seconds (the reference is real time) per wall second of the
   default rover on the parabola, without and with rendering at the default frame rate.
 - ``campaign``: the paper's grid-mode campaign (180 trials, full BNN schedule) on 2
@@ -33,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -42,7 +45,7 @@ from typing import Any
 import numpy as np
 
 # Timings are per worker: one torch thread each, as campaign workers run on a 2-core
-# machine (one BNN row also measures a lone run on two threads).
+# machine (and as the BNN trains in both numerical modes).
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -151,17 +154,10 @@ def reference_bnn_step(
     return outputs.mean(0).double().numpy(), outputs.var(0, unbiased=False).double().numpy()
 
 
-def bench_bnn(
-    seeds: int, iterations: int, passes: int, threads: int = 1, judge: bool = True
-) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """One BNN step, reference against ours; with `judge`, also whether their RMS differ.
+def bench_bnn(seeds: int, iterations: int, passes: int) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """One BNN step on one thread, reference against ours, and whether their RMS differ.
     Returns the row and our predictive means, one per seed."""
-    import torch
-
     from models.bnn import BNNModel
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)
 
     cells, truth = _field("parabola")
     reference_s, ours_s, rms, means = [], [], {"reference": [], "ours": []}, []
@@ -178,11 +174,8 @@ def bench_bnn(
         ours_s.append(time.perf_counter() - started)
         rms["ours"].append(_rms(mean, truth))
         means.append(mean)
-    torch.set_num_threads(before)
     row = _row(f"bnn, parabola, one step: {iterations} iterations + {passes} MC passes, 220 samples, "
-               f"{threads} thread{'s' if threads > 1 else ''}", reference_s, ours_s)  # fmt: skip
-    if not judge:
-        return row, means
+               "1 thread", reference_s, ours_s)  # fmt: skip
     reference_rms, ours_rms = np.asarray(rms["reference"]), np.asarray(rms["ours"])
     # Indistinguishable: the means differ by less than two standard errors of their
     # difference (a two-sample test at about the 5 % level; sample variances, ddof 1).
@@ -224,6 +217,54 @@ def bench_bnn_lockstep(
     row.update(group=group, lone_s=lone["ours_s"], gain_over_lone=lone["ours_s"] / per_network,
                bitwise_equal_to_lone=bool(same) and all(same), compared_seeds=len(same))  # fmt: skip
     return row
+
+
+def _bnn_step_seconds(mode: str, seeds: int, iterations: int, passes: int, group: int = 1) -> list[float]:
+    """Seconds of one BNN step (fit + grid prediction at 220 samples) per seed, in a fresh
+    process in numerical mode `mode` (the mode is fixed per process), one torch thread;
+    with `group` > 1, per network of that many trained in lockstep (seeds 0..group-1)."""
+    code = (
+        "import json, sys, time; sys.path.insert(0, 'scripts'); import torch; from bench import _field, _samples; "
+        f"from models.bnn import BNNModel; torch.set_num_threads(1); cells, truth = _field('parabola'); "
+        "seconds = []\n"
+        f"for seed in range({seeds}):\n"
+        f"    data = [_samples(cells, truth, 220, seed * {group} + k) for k in range({group})]\n"
+        f"    models = [BNNModel(seed=seed * {group} + k, iterations={iterations}, mc_samples={passes}) "
+        f"for k in range({group})]\n"
+        "    started = time.perf_counter()\n"
+        "    BNNModel.fit_together(models, [X for X, _ in data], [y for _, y in data])\n"
+        "    [model.predict(cells) for model in models]\n"
+        f"    seconds.append((time.perf_counter() - started) / {group})\n"
+        "print(json.dumps(seconds))"
+    )
+    environment = dict(os.environ, ROVER_SIM_NUMERICS=mode)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=HERE.parent, env=environment
+    )
+    if result.returncode != 0:
+        raise RuntimeError(f"the {mode}-mode BNN step failed: {result.stderr[-2000:]}")
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def bench_numerical_modes(seeds: int, iterations: int, passes: int, group: int) -> list[dict[str, Any]]:
+    """The BNN step in the exact numerical mode (the default: the same bits on every x86-64
+    machine) against the fast one (the CPU's own kernels, the same bits on one machine):
+    what exactness costs, alone and per network of a lockstep group as campaigns run them.
+    Each in a fresh process (the mode is fixed per process); the BNN trains on one thread
+    in both."""
+    rows = []
+    for label, size, count in (("alone", 1, seeds), (f"per network, {group} in lockstep", group, 1)):
+        fast = _bnn_step_seconds("fast", count, iterations, passes, size)
+        exact = _bnn_step_seconds("exact", count, iterations, passes, size)
+        row = _row(
+            f"bnn step {label}, numerical mode fast (reference) against exact ({iterations} iterations + "
+            f"{passes} MC passes, 220 samples, {count * size} network{'s' if count * size > 1 else ''})",
+            fast,
+            exact,
+        )
+        row.update(mode_reference="fast", mode_ours="exact", group=size)
+        rows.append(row)
+    return rows
 
 
 def _row(name: str, reference: list[float], ours: list[float]) -> dict[str, Any]:
@@ -419,8 +460,12 @@ def main(argv: list[str] | None = None) -> int:
     from rover_sim.runs.campaign import DEFAULT_LOCKSTEP
 
     show(bench_bnn_lockstep(lone, lone_means, DEFAULT_LOCKSTEP, iterations, passes))
-    # A lone step on both cores: timing only (two seeds cannot judge the RMS).
-    show(bench_bnn(seeds=2, iterations=iterations, passes=passes, threads=2, judge=False)[0])
+    # The cost of the exact numerical mode, against the CPU's own kernels.
+    modes = bench_numerical_modes(
+        seeds=1 if smoke else 3, iterations=iterations, passes=passes, group=DEFAULT_LOCKSTEP
+    )
+    for row in modes:
+        show(row)
     for row in bench_physics(legs=3 if smoke else 40):
         show(row)
     overhead = step_overhead()

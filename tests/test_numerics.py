@@ -102,11 +102,25 @@ def test_torch_arithmetic_before_models_leaves_the_mode_unset_and_says_so():
     assert found["state"]["in_force"] and found["warnings"] == []
 
 
-def test_the_fast_mode_leaves_torch_alone():
+def test_the_fast_mode_keeps_the_cpus_own_kernels_reproducibly():
     state = _probe(**{numerics.MODE_VARIABLE: "fast"})["state"]
-    assert state["mode"] == "fast" and state["model_threads"] is None and state["in_force"]
+    assert state["mode"] == "fast" and state["model_threads"] == 1 and state["in_force"]
     if X86_64:
-        assert state["mkl_branch"] == "OFF"
+        assert state["mkl_branch"] == "AUTO"
+
+
+def test_networks_in_lockstep_equal_their_lone_fits_in_the_fast_mode_too():
+    """The lockstep test of tests/test_models.py, in a process in the fast mode: MKL's AUTO
+    branch keeps it bitwise (without the reproducible mode it fails on AMD CPUs)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY")}
+    env[numerics.MODE_VARIABLE] = "fast"
+    test = "tests/test_models.py::test_bnn_networks_fitted_together_end_bitwise_as_alone"
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", test],
+        cwd=ROOT, env=env, capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-3000:]
+    assert "mode fast (in force)" in done.stdout
 
 
 def test_a_bad_mode_is_one_clear_line_and_exit_status_2():

@@ -11,7 +11,7 @@ Discrete results (cells, reached flags, faults, counts) must match exactly; floa
 a relative 1e-9 on x86-64. In the exact mode the BNN's numbers are the same bits on every
 x86-64 machine; the GP's float64 fits may differ in their last bits between BLAS builds and
 CPUs, which 1e-9 absorbs while any change of behaviour fails. On other architectures
-(aarch64) the BNN's float32 training differs in about the seventh digit: there the BNN
+(aarch64) the BNN's float32 training differs in about the seventh digit: there the
 records are held to `OTHER_ARCHITECTURE_TOLERANCE`.
 """
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import platform
 import sys
 from pathlib import Path
 
@@ -119,7 +120,7 @@ ADDED_SINCE_RECORD = {
 }
 
 
-def _differences(expected, actual, where: str = "") -> list[str]:  # type: ignore[no-untyped-def]
+def _differences(expected, actual, where: str = "", rel_tol: float = 1e-9) -> list[str]:  # type: ignore[no-untyped-def]
     if isinstance(expected, dict) and isinstance(actual, dict):
         extra = set(actual) - set(expected) - ADDED_SINCE_RECORD
 
@@ -133,7 +134,7 @@ def _differences(expected, actual, where: str = "") -> list[str]:  # type: ignor
         missing = set(expected) - set(actual)
         found = [f"{where}: keys {sorted(missing | extra)} differ"] if missing or extra else []
         for key in sorted(set(expected) & set(actual)):
-            found += _differences(expected[key], actual[key], f"{where}.{key}")
+            found += _differences(expected[key], actual[key], f"{where}.{key}", rel_tol)
         return found
     if isinstance(expected, list) and isinstance(actual, list):
         if len(expected) != len(actual):
@@ -141,10 +142,10 @@ def _differences(expected, actual, where: str = "") -> list[str]:  # type: ignor
         return [
             d
             for i, (e, a) in enumerate(zip(expected, actual, strict=True))
-            for d in _differences(e, a, f"{where}[{i}]")
+            for d in _differences(e, a, f"{where}[{i}]", rel_tol)
         ]
     floats = isinstance(expected, float) and isinstance(actual, (int, float)) and not isinstance(actual, bool)
-    if floats and math.isclose(expected, actual, rel_tol=1e-9, abs_tol=1e-12):
+    if floats and math.isclose(expected, actual, rel_tol=rel_tol, abs_tol=rel_tol * 1e-3):
         return []
     return (
         []
@@ -153,10 +154,23 @@ def _differences(expected, actual, where: str = "") -> list[str]:  # type: ignor
     )
 
 
+#: The relative tolerance of the floats on an architecture other than x86-64's, where no MKL
+#: runs and the BNN's float32 training rounds differently. Under emulation of an aarch64
+#: Neoverse-N1 (see the README's Determinism) the largest differences were 1.1e-6 (grid BNN),
+#: 8.5e-8 (physics BNN) and 7.4e-10 (grid GP, too close to 1e-9 to keep that there).
+OTHER_ARCHITECTURE_TOLERANCE = 1e-5
+X86_64 = platform.machine().lower() in {"x86_64", "amd64"}
+
+
+def tolerance(name: str) -> float:
+    """Relative tolerance of a case's floats on this machine's architecture."""
+    return 1e-9 if X86_64 else OTHER_ARCHITECTURE_TOLERANCE
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_a_run_gives_the_recorded_metrics(name, tmp_path):
     expected = _without_timings(json.loads((RECORDS / f"{name}.json").read_text()))
-    differences = _differences(expected, _run(name, tmp_path / name))
+    differences = _differences(expected, _run(name, tmp_path / name), rel_tol=tolerance(name))
     assert not differences, f"{name}: {len(differences)} differences, first: {differences[:5]}"
 
 
