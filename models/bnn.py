@@ -592,7 +592,7 @@ class BNNModel(Model):
         m = X.shape[0]
         if m == 0:
             return np.zeros(0), np.zeros(0)
-        numerics.warn_if_not_in_force()
+        numerics.warn_if_not_in_force(stacklevel=2)  # the caller of predict
         blocks = self._layout.blocks(self._params)
         inputs = _with_bias_row(X.shape[1], m, 1.0, torch.from_numpy(X).to(_DTYPE).t())
         p = self.dropout
@@ -620,7 +620,7 @@ def _train_side_by_side(
 ) -> list[ModelError | None]:
     """``iterations`` Adam steps for each network (prepared, of one layout and schedule) on
     its data, all in one loop; per network, None or the error that its divergence raises."""
-    numerics.warn_if_not_in_force()
+    numerics.warn_if_not_in_force(stacklevel=3)  # the caller of fit or fit_together
     with numerics.model_threads():
         return _train(networks, xs, targets)
 

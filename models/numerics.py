@@ -254,8 +254,9 @@ def current() -> Numerics:
 _WARNED = False
 
 
-def warn_if_not_in_force() -> None:
-    """Warn once per process when the numerical mode asked for is not in force."""
+def warn_if_not_in_force(stacklevel: int = 2) -> None:
+    """Warn once per process when the numerical mode asked for is not in force; the
+    warning names the caller ``stacklevel`` frames up from the one that calls this."""
     global _WARNED
     state = current()
     if _WARNED or state.in_force:
@@ -266,7 +267,7 @@ def warn_if_not_in_force() -> None:
         "differ from other runs' in the last digits (lockstep from alone, one machine from another). "
         "Import rover_sim or models before running torch code.",
         RuntimeWarning,
-        stacklevel=3,
+        stacklevel=stacklevel + 1,
     )
 
 
