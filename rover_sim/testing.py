@@ -253,12 +253,14 @@ def check_rover(spec: str, options: Mapping[str, Any] | None = None) -> list[str
     mover = PhysicsMover(rover=rover)
     mover.reset(terrain, np.zeros(2))
     move = mover.move(np.array([terrain.grid_spacing_m, 0.0]))
-    if move.info.get("fault"):
-        problems.append(f"a 1-cell leg on flat ground ended {move.info['fault']!r}")
-    elif not move.info.get("reached"):
+    leg = move.leg
+    assert leg is not None  # the physics mover measures every leg
+    if leg.fault is not None:
+        problems.append(f"a 1-cell leg on flat ground ended {leg.fault!r}")
+    elif not leg.reached:
         problems.append("a 1-cell leg on flat ground did not reach its target")
-    if move.info.get("max_tilt_deg", 0.0) > 10:
-        problems.append(f"the rover tilted {move.info['max_tilt_deg']:.1f}° on flat ground")
+    if leg.max_tilt_deg > 10:
+        problems.append(f"the rover tilted {leg.max_tilt_deg:.1f}° on flat ground")
     return problems
 
 

@@ -103,14 +103,14 @@ def timestep_study(legs: int, steps: list[float]) -> list[dict]:
         moves, simulated, wall = _snake(legs, timestep_s=step)
         runs[step] = (moves, simulated / wall)
     finest = runs[min(steps)][0]
-    finest_path = sum(f.info["distance_m"] for f in finest)
-    finest_energy = sum(f.info["energy_j"] for f in finest)
+    finest_path = sum(f.leg.distance_m for f in finest)
+    finest_energy = sum(f.leg.energy_j for f in finest)
     rows = []
     for step, (moves, factor) in runs.items():
         stops = np.array([np.linalg.norm(m.xy_m - f.xy_m) for m, f in zip(moves, finest, strict=True)])
-        path = sum(m.info["distance_m"] for m in moves)
-        wheel = sum(m.info["wheel_distance_m"] for m in moves)
-        energy = sum(m.info["energy_j"] for m in moves)
+        path = sum(m.leg.distance_m for m in moves)
+        wheel = sum(m.leg.wheel_distance_m for m in moves)
+        energy = sum(m.leg.energy_j for m in moves)
         rows.append({
             "name": f"physics step {step * 1e3:g} ms, parabola snake",
             "timestep_s": step,

@@ -80,15 +80,15 @@ def drive_up(
     mover.reset(terrain, np.array([x0, 0.0]))
     start_wall, start_sim = time.perf_counter(), mover.scene.data.time
     move = mover.move(np.array([x0 + run_m + 10.0, 0.0]))
-    info = move.info
-    slip = info["steady_slip"]
+    leg = move.leg
+    slip = leg.steady_slip
     return {
         "slope_deg": slope_deg,
         "slip": slip,
         "climbing": slip is not None and slip < NOT_CLIMBING_SLIP,
-        "sinkage_mean_m": info["sinkage_mean_m"],
-        "energy_j": info["energy_j"],
-        "steady_distance_m": info["steady_distance_m"],
+        "sinkage_mean_m": leg.sinkage_mean_m,
+        "energy_j": leg.energy_j,
+        "steady_distance_m": leg.steady_distance_m,
         "realtime_factor": (mover.scene.data.time - start_sim) / max(time.perf_counter() - start_wall, 1e-9),
     }
 

@@ -59,8 +59,8 @@ def test_a_leg_across_a_hole_drives_over_it_as_over_ground():
     mover.reset(terrain, np.array([-6.0, 0.0]))
     move = mover.move(np.array([6.0, 0.0]))  # straight through the hole
     # Before the fill the hole was a pit down to the raster's minimum and this leg tipped over.
-    assert move.info["fault"] is None and move.reached
-    assert move.info["max_tilt_deg"] < 5.0
+    assert move.leg.fault is None and move.reached
+    assert move.leg.max_tilt_deg < 5.0
 
 
 def test_a_3d_distance_through_an_unknown_height_is_null_with_its_reason():

@@ -95,12 +95,12 @@ def _leg(terrain, start, target):
 
 def test_on_flat_ground_the_rover_reaches_a_point_10_m_away():
     mover, move = _leg(plane_terrain(), (-5.0, -2.0), (3.0, 4.0))  # 10 m away, off the rover's nose
-    assert move.reached and move.info["fault"] is None
+    assert move.reached and move.leg.fault is None
     assert np.linalg.norm(move.xy_m - [3.0, 4.0]) <= mover.options.controller.arrival_tolerance_m + 0.02
     # The physical path is at least the straight line, and not much more on flat ground.
-    assert 10.0 - 0.2 <= move.info["distance_m"] <= 10.0 * 1.1
-    assert abs(move.info["wheel_distance_m"] / move.info["distance_m"] - 1) < 0.05
-    assert move.info["energy_j"] > 0 and move.info["drive_time_s"] >= 10.0 / 0.2
+    assert 10.0 - 0.2 <= move.leg.distance_m <= 10.0 * 1.1
+    assert abs(move.leg.wheel_distance_m / move.leg.distance_m - 1) < 0.05
+    assert move.leg.energy_j > 0 and move.leg.drive_time_s >= 10.0 / 0.2
 
 
 def test_the_physics_step_is_configurable_and_a_leg_barely_depends_on_it():
@@ -116,15 +116,15 @@ def test_the_physics_step_is_configurable_and_a_leg_barely_depends_on_it():
     for step, move in legs.items():
         assert move.reached, step
         assert np.linalg.norm(move.xy_m - legs[0.0025].xy_m) < 0.02, step
-        assert move.info["distance_m"] == pytest.approx(legs[0.0025].info["distance_m"], rel=0.01), step
+        assert move.leg.distance_m == pytest.approx(legs[0.0025].leg.distance_m, rel=0.01), step
 
 
 def test_the_rover_climbs_a_15_degree_slope():
     _, move = _leg(plane_terrain(slope_deg=15.0), (-6.0, 0.0), (6.0, 0.0))
     assert move.reached
-    assert move.info["max_tilt_deg"] == pytest.approx(15.0, abs=3.0)
+    assert move.leg.max_tilt_deg == pytest.approx(15.0, abs=3.0)
     # Climbing 12 m at 15 degrees lifts 10.6 kg by 3.1 m: at least m g h of work.
-    assert move.info["energy_j"] > SOJOURNER.total_mass_kg * 9.81 * 12 * math.sin(math.radians(15))
+    assert move.leg.energy_j > SOJOURNER.total_mass_kg * 9.81 * 12 * math.sin(math.radians(15))
 
 
 def test_on_a_45_degree_wall_the_rover_is_stuck_and_the_run_goes_on():
@@ -151,7 +151,7 @@ def test_on_a_45_degree_wall_the_rover_is_stuck_and_the_run_goes_on():
         terrain, NearestNeighbourModel(), Plan(), seed=seed, samples=4, seed_samples=2, mover=mover
     )
     legs = [s.leg for s in result.samples]
-    assert legs[1]["fault"] == "stuck" and not result.samples[1].reached
+    assert legs[1].fault == "stuck" and not result.samples[1].reached
     assert result.samples[1].xy_m[0] < 6.0  # it stopped at the foot of the wall
     assert all(s.reached for s in result.samples[2:]), "the run goes on after the fault"
     metrics = physical_metrics(legs, None)
@@ -166,7 +166,7 @@ def test_a_tipped_rover_is_recovered_upright():
     data = mover.scene.data
     data.qpos[3:7] = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]  # rolled 90 degrees
     move = mover.move(np.array([4.0, 0.0]))
-    assert move.info["fault"] == "tip_over"
+    assert move.leg.fault == "tip_over"
     assert mover._pose()[3] < 5.0  # upright again
 
 
@@ -175,13 +175,13 @@ def test_after_a_tip_over_the_rover_is_set_down_where_it_can_stand_and_drives_on
     # very edge, the rover tipped over again on every later leg, away from the drop too.
     terrain = _shaped_terrain(lambda x, y: np.where(x > 4.0, -2.0, 0.0))
     moves, _, mover = _drive_plan(terrain, [(12.0, 0.0), (-8.0, 0.0), (12.0, 3.0), (-8.0, 3.0)], (0.0, 0.0))
-    assert [m.info["fault"] for m in moves] == ["tip_over", None, "tip_over", None]
+    assert [m.leg.fault for m in moves] == ["tip_over", None, "tip_over", None]
     backoff = RECOVERY_BACKOFF_WHEELBASES * mover.rover.wheelbase_m
     for failed in moves[0::2]:
         assert failed.xy_m[0] <= 4.0 - backoff + 0.3, "recovered back from the edge, not on it"
-        assert failed.info["max_tilt_deg"] > 60
+        assert failed.leg.max_tilt_deg > 60
     for escaped in moves[1::2]:
-        assert escaped.reached and escaped.xy_m[0] < -7.5 and escaped.info["max_tilt_deg"] < 5
+        assert escaped.reached and escaped.xy_m[0] < -7.5 and escaped.leg.max_tilt_deg < 5
 
 
 def test_a_physics_run_is_deterministic_for_a_seed_and_records_physical_metrics(tmp_path):
@@ -239,11 +239,11 @@ def test_strategies_do_not_retry_a_waypoint_the_rover_could_not_reach():
     # where nothing can stand, and would test nothing).
     result = run_episode(terrain, NearestNeighbourModel(), strategy, seed=1, samples=25, mover=PhysicsMover())
     assert result.start_xy_m[0] < 0
-    assert sum(s.leg["distance_m"] for s in result.samples) > 50, "the rover explored"
+    assert sum(s.leg.distance_m for s in result.samples) > 50, "the rover explored"
     unreached = [s for s in result.samples if not s.reached]
     assert unreached, "the global learner sends the rover up the wall at least once"
     assert all(s.planned_xy_m[0] > 8.0 for s in unreached), "only waypoints on the wall are missed"
-    assert "stuck" in {s.leg["fault"] for s in unreached}
+    assert "stuck" in {s.leg.fault for s in unreached}
     planned = [tuple(s.planned_xy_m) for s in unreached]
     assert len(planned) == len(set(planned)), "an unreached waypoint is not proposed again"
 
@@ -267,7 +267,7 @@ def test_a_non_finite_state_is_an_unstable_leg_and_the_rover_is_recovered():
     mover.reset(plane_terrain(), np.zeros(2))
     mover.scene.data.qvel[0] = np.nan
     move = mover.move(np.array([4.0, 0.0]))
-    assert move.info["fault"] == "unstable" and not move.reached
+    assert move.leg.fault == "unstable" and not move.reached
     assert np.all(np.isfinite(mover.scene.data.qpos))
     assert mover.move(np.array([4.0, 0.0])).reached  # and it drives on
 
@@ -278,8 +278,8 @@ def test_a_leg_over_its_time_budget_is_a_timeout():
     mover = PhysicsMover(options=PhysicsOptions(leg_time_base_s=5.0, leg_time_per_m_s=0.0))
     mover.reset(plane_terrain(), np.zeros(2))
     move = mover.move(np.array([8.0, 0.0]))
-    assert move.info["fault"] == "timeout"
-    assert 5.0 <= move.info["drive_time_s"] <= 5.0 + mover.options.settle_max_s + 0.1
+    assert move.leg.fault == "timeout"
+    assert 5.0 <= move.leg.drive_time_s <= 5.0 + mover.options.settle_max_s + 0.1
 
 
 def _shaped_terrain(shape, size_m: float = 40.0):
@@ -338,13 +338,13 @@ def test_hostile_terrain_gives_recorded_faults_and_bounded_legs_never_a_hang(wor
     terrain = _shaped_terrain(shape)
     moves, wall, mover = _drive_plan(terrain, targets, start)
     assert len(moves) == len(targets)
-    faults = [m.info["fault"] for m in moves]
+    faults = [m.leg.fault for m in moves]
     assert faults == expected, (world, faults)
     assert set(faults) - {None} <= set(FAULTS)
-    assert moves[0].info["distance_m"] > 2.0, "the rover drove before it failed"
+    assert moves[0].leg.distance_m > 2.0, "the rover drove before it failed"
     for move in moves:
         budget = mover.options.leg_time_base_s + mover.options.leg_time_per_m_s * 40 * math.sqrt(2)
-        assert move.info["drive_time_s"] <= budget + mover.options.settle_max_s + 0.1
+        assert move.leg.drive_time_s <= budget + mover.options.settle_max_s + 0.1
         assert np.all(np.isfinite(move.xy_m))
     assert np.all(np.isfinite(mover.scene.data.qpos)), "the simulation must stay finite"
 
@@ -355,9 +355,9 @@ def test_a_leg_over_its_wall_clock_budget_is_a_timeout():
     mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3, leg_wall_per_simulated_s=0.0))
     mover.reset(plane_terrain(), np.zeros(2))
     move = mover.move(np.array([15.0, 0.0]))  # far more than 0.3 s of wall time to drive
-    assert move.info["fault"] == "timeout" and not move.reached
+    assert move.leg.fault == "timeout" and not move.reached
     simulated_budget_s = mover.options.leg_time_base_s + mover.options.leg_time_per_m_s * 15.0
-    assert move.info["drive_time_s"] < simulated_budget_s / 4, (
+    assert move.leg.drive_time_s < simulated_budget_s / 4, (
         "the wall-clock guard ended it, not the simulated budget"
     )
 
@@ -370,4 +370,4 @@ def test_the_wall_clock_budget_grows_with_the_legs_simulated_budget():
     mover = PhysicsMover(options=PhysicsOptions(leg_wall_s=0.3, leg_wall_per_simulated_s=0.1))
     mover.reset(plane_terrain(), np.zeros(2))
     move = mover.move(np.array([15.0, 0.0]))
-    assert move.reached and move.info["fault"] is None
+    assert move.reached and move.leg.fault is None

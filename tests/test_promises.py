@@ -188,6 +188,6 @@ def test_the_rover_climbs_30_degrees_and_is_stuck_at_35(slope_deg, climbs):
     mover.reset(terrain, np.array([-4.0, 0.0]))
     move = mover.move(np.array([4.0, 0.0]))  # straight up the slope
     if climbs:
-        assert move.reached and move.info["fault"] is None
+        assert move.reached and move.leg.fault is None
     else:
-        assert move.info["fault"] == "stuck" and move.xy_m[0] < 2.0
+        assert move.leg.fault == "stuck" and move.xy_m[0] < 2.0

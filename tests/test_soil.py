@@ -121,8 +121,8 @@ def test_slip_rises_with_slope_and_energy_pays_for_the_climb():
     z0 = float(mover.scene.data.qpos[2])
     move = mover.move(np.array([-5.0, 0.0]))
     climbed_m = float(mover.scene.data.qpos[2]) - z0
-    assert move.info["fault"] is None and climbed_m > 0.5
-    assert move.info["energy_j"] >= MGRU3.total_mass_kg * 9.81 * climbed_m
+    assert move.leg.fault is None and climbed_m > 0.5
+    assert move.leg.energy_j >= MGRU3.total_mass_kg * 9.81 * climbed_m
 
 
 def test_a_slope_beyond_the_traction_limit_ends_stuck():
@@ -130,8 +130,8 @@ def test_a_slope_beyond_the_traction_limit_ends_stuck():
     # the slip check ends the leg long before its time budget.
     mover = _mover(SOJOURNER, LUNAR_REGOLITH, 30.0, gravity_m_s2=1.62)
     move = mover.move(np.array([-4.0, 0.0]))
-    assert move.info["fault"] == "stuck"
-    assert move.info["drive_time_s"] < mover.options.stuck_window_s + mover.options.settle_max_s + 5
+    assert move.leg.fault == "stuck"
+    assert move.leg.drive_time_s < mover.options.stuck_window_s + mover.options.settle_max_s + 5
 
 
 def test_rigid_ground_builds_todays_wheels():

@@ -24,6 +24,7 @@ import numpy as np
 
 from models.base import Model
 from rover_sim.episode.budget import Budget, EnergyLedger, LegLimits, PowerModel
+from rover_sim.episode.leg import LegReport, StoppedBy
 from rover_sim.episode.metrics import (
     Convergence,
     cumulative_path_length,
@@ -60,11 +61,20 @@ DEFAULT_SEED_SAMPLES = 10
 
 @dataclass(frozen=True)
 class Move:
-    """Where a leg ended. ``xy_m`` (2,) is the measured stop; ``reached`` if within tolerance."""
+    """Where a leg ended. ``xy_m`` (2,) is the measured stop; ``reached`` if within
+    tolerance; ``leg``, what a mover that measures the drive measured (physics), else None;
+    ``stopped_by``, the budget that stopped the leg where the rover was, or None."""
 
     xy_m: np.ndarray
     reached: bool = True
-    info: dict[str, Any] = field(default_factory=dict)
+    leg: LegReport | None = None
+    stopped_by: StoppedBy | None = None
+
+    def __post_init__(self) -> None:
+        if self.leg is not None and self.leg.stopped_by != self.stopped_by:
+            raise ValueError(
+                f"the move's stopped_by {self.stopped_by!r} is not its leg's {self.leg.stopped_by!r}"
+            )
 
 
 class Mover(Protocol):
@@ -76,7 +86,7 @@ class Mover(Protocol):
 
     def move(self, target_xy_m: np.ndarray, limits: LegLimits | None = None) -> Move:
         """Travel toward ``target_xy_m`` (2,); stop where ``limits`` run out, if given, and
-        say so in the info's ``stopped_by``."""
+        say so in the move's ``stopped_by``."""
         ...
 
 
@@ -100,7 +110,7 @@ class GridMover:
         if limits is not None and limits.distance_m is not None and step_m > limits.distance_m:
             stop = self._here + (arrival - self._here) * max(limits.distance_m, 0.0) / step_m
             self._here = stop
-            return Move(stop.copy(), reached=False, info={"stopped_by": "distance"})
+            return Move(stop.copy(), reached=False, stopped_by="distance")
         self._here = arrival
         return Move(arrival.copy())
 
@@ -118,7 +128,8 @@ class Sample:
         truth: noiseless value at ``xy_m``.
         reached: whether the rover reached the waypoint.
         rejected_waypoint: the strategy's raw proposal if it was unusable, else None.
-        leg: what the mover recorded on the way (physics: distance, time, energy, fault).
+        leg: what the mover measured on the way (physics: distance, time, energy, fault).
+        stopped_by: the budget that stopped the leg before the waypoint, or None.
         cost: what this sample cost the battery and the clock, by term
             (`rover_sim.episode.budget.ENERGY_TERMS` in J, `TIME_TERMS` in s; physics
             mode), else None.
@@ -134,9 +145,17 @@ class Sample:
     truth: float
     reached: bool = True
     rejected_waypoint: str | None = None
-    leg: dict[str, Any] | None = None
+    leg: LegReport | None = None
     cost: dict[str, float] | None = None
     compute_flop: float | None = None
+    stopped_by: StoppedBy | None = None
+
+    def leg_record(self) -> dict[str, Any] | None:
+        """The leg as metrics.json and the log write it: the measured leg, or, for a grid
+        leg that a budget stopped, only ``stopped_by``; None for any other grid leg."""
+        if self.leg is not None:
+            return self.leg.as_dict()
+        return None if self.stopped_by is None else {"stopped_by": self.stopped_by}
 
 
 @dataclass
@@ -252,28 +271,29 @@ def terrain_view(terrain: Terrain) -> TerrainView:
     return TerrainView(elevation_m=elevation, slope_deg=slope, aspect_deg=aspect, rough_slope_deg=rough)
 
 
-def _driven_m(info: dict[str, Any], start_xy_m: np.ndarray, stop_xy_m: np.ndarray) -> float:
+def _driven_m(leg: LegReport | None, start_xy_m: np.ndarray, stop_xy_m: np.ndarray) -> float:
     """Distance a leg drove: the physics mover's path, else the straight step (grid)."""
-    if "distance_m" in info:
-        return float(info["distance_m"])
+    if leg is not None:
+        return float(leg.distance_m)
     return float(np.linalg.norm(stop_xy_m - start_xy_m))
 
 
 def _leg_of(sample_xy_m: np.ndarray, start_xy_m: np.ndarray, planned_xy_m: np.ndarray,
             move: Move, reached: bool, own: dict[str, float], power: PowerModel | None) -> Leg:  # fmt: skip
     """The strategies' record of one leg (`strategies.base.Leg`)."""
-    info = move.info or {}
-    physics = "distance_m" in info
+    leg = move.leg
     return Leg(
         start_xy_m=start_xy_m.copy(),
         end_xy_m=sample_xy_m.copy(),
         planned_distance_m=float(np.linalg.norm(planned_xy_m - start_xy_m)),
-        distance_m=_driven_m(info, start_xy_m, sample_xy_m),
-        energy_j=own["drive_j"] + power.hotel_w * own["drive_s"] if physics and power is not None else None,
-        time_s=float(info["drive_time_s"]) if physics else None,
-        slip=info.get("steady_slip"),
-        sinkage_m=info.get("sinkage_mean_m"),
-        fault=info.get("fault"),
+        distance_m=_driven_m(leg, start_xy_m, sample_xy_m),
+        energy_j=own["drive_j"] + power.hotel_w * own["drive_s"]
+        if leg is not None and power is not None
+        else None,
+        time_s=float(leg.drive_time_s) if leg is not None else None,
+        slip=None if leg is None else leg.steady_slip,
+        sinkage_m=None if leg is None else leg.sinkage_mean_m,
+        fault=None if leg is None else leg.fault,
         reached=reached,
     )
 
@@ -465,7 +485,8 @@ class Episode:
             truth=truth,
             reached=move.reached,
             rejected_waypoint=rejection,
-            leg=dict(move.info) if move.info else None,
+            leg=move.leg,
+            stopped_by=move.stopped_by,
         )
         records = self.samples
         records.append(sample)
@@ -501,11 +522,11 @@ class Episode:
             self.fit_seconds.append(None)
             self.predict_seconds.append(None)
             sample_flop = None
-        info = move.info or {}
+        leg = move.leg
         own = self.ledger.add_sample(
-            distance_m=_driven_m(info, leg_start, position),
-            drive_j=float(info.get("drive_energy_j", 0.0)),
-            drive_s=float(info.get("drive_time_s", 0.0)),
+            distance_m=_driven_m(leg, leg_start, position),
+            drive_j=0.0 if leg is None else float(leg.drive_energy_j),
+            drive_s=0.0 if leg is None else float(leg.drive_time_s),
             fit_flop=sample_flop or 0.0,
         )
         sample = dataclasses.replace(
@@ -519,8 +540,8 @@ class Episode:
         self.mean_variance.append(spread)
         for callback in self.callbacks:
             callback.on_sample(sample, error, spread)
-        if info.get("stopped_by") is not None:
-            self.ended_by = str(info["stopped_by"])
+        if move.stopped_by is not None:
+            self.ended_by = str(move.stopped_by)
             self._stopped = True
         self.observation = self._observe()
         return sample

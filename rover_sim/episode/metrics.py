@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from rover_sim.episode.leg import FAULTS, LegReport
+
 __all__ = [
-    "FAULTS",
     "Convergence",
     "rms_error",
     "settling_convergence",
@@ -27,9 +28,6 @@ __all__ = [
 #: The metrics.json key that says why each null metric could not be computed (present only
 #: when one could not): {dotted path: reason}.
 NULL_REASONS_KEY = "null_reasons"
-
-#: How a leg can fail (a physics mover's outcomes besides reaching its target).
-FAULTS = ("stuck", "timeout", "tip_over", "unstable")
 
 
 def rms_error(prediction: np.ndarray, truth: np.ndarray) -> float:
@@ -101,10 +99,10 @@ def min_location_error(grid_xy: np.ndarray, mean: np.ndarray, true_min_xy: np.nd
     return float(np.linalg.norm(predicted - np.asarray(true_min_xy)))
 
 
-def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) -> dict[str, Any]:
-    """The physical metrics of a run from its legs' records (one per sample, in order)."""
+def physical_metrics(legs: Sequence[LegReport], convergence_index: int | None) -> dict[str, Any]:
+    """The physical metrics of a run from its legs (one per sample, in order)."""
     cumulative = {
-        key: np.cumsum([leg[source] for leg in legs]).tolist()
+        key: np.cumsum([getattr(leg, source) for leg in legs]).tolist()
         for key, source in (
             ("physical_distance_m", "distance_m"),
             ("wheel_distance_m", "wheel_distance_m"),
@@ -114,22 +112,21 @@ def physical_metrics(legs: list[dict[str, Any]], convergence_index: int | None) 
     }
     total_path = cumulative["physical_distance_m"][-1] if legs else 0.0
     total_wheel = cumulative["wheel_distance_m"][-1] if legs else 0.0
-    failed = {reason: sum(leg["fault"] == reason for leg in legs) for reason in FAULTS}
-    steady_rolled = sum(leg.get("steady_distance_m", 0.0) for leg in legs)
-    steady_advance = sum(leg.get("steady_advance_m", 0.0) for leg in legs)
-    drive_time = sum(leg["drive_time_s"] for leg in legs)
+    failed = {reason: sum(leg.fault == reason for leg in legs) for reason in FAULTS}
+    steady_rolled = sum(leg.steady_distance_m for leg in legs)
+    steady_advance = sum(leg.steady_advance_m for leg in legs)
+    drive_time = sum(leg.drive_time_s for leg in legs)
     return {
         **cumulative,
         "slip": None if total_wheel <= 0 else 1.0 - total_path / total_wheel,
         "steady_slip": None if steady_rolled <= 0 else 1.0 - steady_advance / steady_rolled,
-        "sinkage_mean_m": sum(leg.get("sinkage_mean_m", 0.0) * leg["drive_time_s"] for leg in legs)
-        / drive_time
+        "sinkage_mean_m": sum(leg.sinkage_mean_m * leg.drive_time_s for leg in legs) / drive_time
         if drive_time > 0
         else 0.0,
-        "sinkage_max_m": max((leg.get("sinkage_max_m", 0.0) for leg in legs), default=0.0),
+        "sinkage_max_m": max((leg.sinkage_max_m for leg in legs), default=0.0),
         "failed_legs": failed,
-        "waypoints_reached": sum(leg["fault"] is None and leg["reached"] for leg in legs) / max(len(legs), 1),
-        "max_tilt_deg": max((leg["max_tilt_deg"] for leg in legs), default=0.0),
+        "waypoints_reached": sum(leg.fault is None and leg.reached for leg in legs) / max(len(legs), 1),
+        "max_tilt_deg": max((leg.max_tilt_deg for leg in legs), default=0.0),
         "physical_distance_m_at_convergence": None
         if convergence_index is None
         else cumulative["physical_distance_m"][convergence_index],

@@ -431,7 +431,7 @@ class McapRecorder(EpisodeCallback):
         else:
             # End the drawn path exactly where the rover stopped.
             self._extend_trajectory(np.append(xy, self._trajectory[-1]["z"]), always=True)
-        leg = None if sample.leg is None else _jsonable(sample.leg)
+        leg = sample.leg_record()
         if sample.cost is not None:
             self._battery_energy_j += float(sum(sample.cost[term] for term in ENERGY_TERMS))
         self._write(

@@ -22,6 +22,7 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import CRCValidationError
 
+from rover_sim.episode.leg import LegReport
 from rover_sim.episode.metrics import (
     budget_metrics,
     cumulative_path_length,
@@ -289,7 +290,7 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
     reasons = {} if unknown_height is None else {"grid_distance_3d_m": unknown_height}
     physics = bool(legs) and all(leg is not None and "distance_m" in leg for leg in legs)
     if physics:
-        physical = physical_metrics(legs, index)
+        physical = physical_metrics([LegReport.from_dict(leg) for leg in legs], index)
         document["convergence"]["physical_distance_m"] = physical.pop("physical_distance_m_at_convergence")
         document.update(physical)
     costs = [s.get("cost") for s in samples]

@@ -64,8 +64,9 @@ def sample_dict(sample: Sample) -> dict[str, Any]:
     }
     if sample.rejected_waypoint is not None:
         entry["rejected_waypoint"] = sample.rejected_waypoint
-    if sample.leg is not None:
-        entry["leg"] = sample.leg
+    leg = sample.leg_record()
+    if leg is not None:
+        entry["leg"] = leg
     if sample.cost is not None:
         entry["cost"] = sample.cost
     return entry

@@ -31,13 +31,14 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import mujoco
 import numpy as np
 
 from rover_sim.episode import Move
 from rover_sim.episode.budget import LegLimits
+from rover_sim.episode.leg import Fault, LegReport, StoppedBy
 from rover_sim.sim.controller import ControllerParams, drive_command, wheel_commands
 from rover_sim.sim.rover import SOJOURNER, RoverSpec
 from rover_sim.sim.scene import Scene, build_scene
@@ -260,7 +261,7 @@ class PhysicsMover:
             limit_energy_j = math.inf if limits.energy_j is None else limits.energy_j
             limit_time_s = math.inf if limits.time_s is None else limits.time_s
             limit_distance_m = math.inf if limits.distance_m is None else limits.distance_m
-        stopped_by: str | None = None
+        stopped_by: StoppedBy | None = None
         model, data = self.scene.model, self.scene.data
         target = np.asarray(target_xy_m, dtype=np.float64)
         target_x, target_y = float(target[0]), float(target[1])
@@ -277,7 +278,7 @@ class PhysicsMover:
         power = self._wheel_power()
         battery_w = power_model.drive_w(power, 0)
         best, best_time = straight, data.time
-        fault: str | None = None
+        fault: Fault | None = None
         reached = False
         warnings = self._warning_count()
         leg_max_tilt = tilt
@@ -400,25 +401,25 @@ class PhysicsMover:
             self._rest = (x, y, yaw)
         self.max_tilt_deg = max(self.max_tilt_deg, leg_max_tilt)
         stop = np.array([x, y])
-        info: dict[str, Any] = {
-            "reached": reached and fault is None,
-            "fault": fault,
-            "distance_m": path_m,
-            "wheel_distance_m": wheel_m,
-            "drive_time_s": drive_time,
-            "energy_j": energy_j,
-            "drive_energy_j": battery_j,
-            "stopped_by": stopped_by,
-            "max_tilt_deg": leg_max_tilt,
-            "miss_m": float(np.linalg.norm(stop - target)),
-            "wall_s": time.perf_counter() - start_wall,
-            "steady_distance_m": steady_rolled_m,
-            "steady_advance_m": steady_advance_m,
-            "steady_slip": 1.0 - steady_advance_m / steady_rolled_m if steady_rolled_m > 0 else None,
-            "sinkage_mean_m": sinkage_sum_m / periods if periods else 0.0,
-            "sinkage_max_m": sinkage_max_m,
-        }
-        return Move(stop, reached=reached and fault is None, info=info)
+        report = LegReport(
+            reached=reached and fault is None,
+            fault=fault,
+            distance_m=path_m,
+            wheel_distance_m=wheel_m,
+            drive_time_s=drive_time,
+            energy_j=energy_j,
+            drive_energy_j=battery_j,
+            stopped_by=stopped_by,
+            max_tilt_deg=leg_max_tilt,
+            miss_m=float(np.linalg.norm(stop - target)),
+            wall_s=time.perf_counter() - start_wall,
+            steady_distance_m=steady_rolled_m,
+            steady_advance_m=steady_advance_m,
+            steady_slip=1.0 - steady_advance_m / steady_rolled_m if steady_rolled_m > 0 else None,
+            sinkage_mean_m=sinkage_sum_m / periods if periods else 0.0,
+            sinkage_max_m=sinkage_max_m,
+        )
+        return Move(stop, reached=report.reached, leg=report, stopped_by=stopped_by)
 
     def _recover(
         self, level_trail: list[tuple[float, float, float]], *, failed_at: tuple[float, float]
