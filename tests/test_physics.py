@@ -371,3 +371,40 @@ def test_the_wall_clock_budget_grows_with_the_legs_simulated_budget():
     mover.reset(plane_terrain(), np.zeros(2))
     move = mover.move(np.array([15.0, 0.0]))
     assert move.reached and move.leg.fault is None
+
+
+class OdometerLimit:
+    """A user's monitor from outside the package: a fault of its own ("odometer") once the
+    chassis has driven more than ``limit_m`` on one leg, read from the state the built-in
+    monitors share."""
+
+    def __init__(self, limit_m: float) -> None:
+        self.limit_m = limit_m
+        self.periods = 0
+
+    def start(self, leg) -> None:  # type: ignore[no-untyped-def]
+        self.periods = 0
+
+    def after_period(self, leg):  # type: ignore[no-untyped-def]
+        self.periods += 1
+        return "odometer" if leg.path_m > self.limit_m else None
+
+    def report(self) -> dict:
+        return {}
+
+
+def test_a_new_fault_is_one_more_monitor_given_to_the_mover():
+    limit = OdometerLimit(2.0)
+    mover = PhysicsMover(monitors=[limit])
+    mover.reset(plane_terrain(), np.array([-5.0, 0.0]))
+    stopped = mover.move(np.array([5.0, 0.0]))  # 10 m ahead: the monitor ends it after 2 m
+    assert stopped.leg.fault == "odometer" and not stopped.reached
+    assert 2.0 < stopped.leg.distance_m < 2.5 and limit.periods > 0
+    short = mover.move(stopped.xy_m + [1.0, 0.0])  # a 1 m leg never trips it
+    assert short.reached and short.leg.fault is None
+    failed = physical_metrics([stopped.leg, short.leg], None)["failed_legs"]
+    assert failed == {"stuck": 0, "timeout": 0, "tip_over": 0, "unstable": 0, "odometer": 1}
+    # Without it the same first leg arrives.
+    plain = PhysicsMover()
+    plain.reset(plane_terrain(), np.array([-5.0, 0.0]))
+    assert plain.move(np.array([5.0, 0.0])).reached

@@ -34,7 +34,7 @@ class LegReport:
 
     Attributes:
         reached: the waypoint was reached (within the controller's tolerance), with no fault.
-        fault: how the leg failed, or None.
+        fault: how the leg failed (one of `FAULTS`, or the name a user's monitor gave), or None.
         distance_m: the chassis's path length.
         wheel_distance_m: the wheels' odometry (mean of both sides' rolled distance).
         drive_time_s: simulated time from the leg's start until the rover was at rest.
@@ -52,7 +52,7 @@ class LegReport:
     """
 
     reached: bool
-    fault: Fault | None
+    fault: Fault | str | None
     distance_m: float
     wheel_distance_m: float
     drive_time_s: float
@@ -69,8 +69,11 @@ class LegReport:
     sinkage_max_m: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.fault is not None and self.fault not in FAULTS:
-            raise ValueError(f"fault must be one of {FAULTS} or None, got {self.fault!r}")
+        # The built-in faults are FAULTS; a monitor of a user's (rover_sim.sim.monitors) names its own.
+        if self.fault is not None and not (isinstance(self.fault, str) and self.fault):
+            raise ValueError(
+                f"fault must be None or a fault's name (e.g. one of {FAULTS}), got {self.fault!r}"
+            )
         if self.stopped_by is not None and self.stopped_by not in STOPS:
             raise ValueError(f"stopped_by must be one of {STOPS} or None, got {self.stopped_by!r}")
 

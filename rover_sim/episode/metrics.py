@@ -112,7 +112,11 @@ def physical_metrics(legs: Sequence[LegReport], convergence_index: int | None) -
     }
     total_path = cumulative["physical_distance_m"][-1] if legs else 0.0
     total_wheel = cumulative["wheel_distance_m"][-1] if legs else 0.0
-    failed = {reason: sum(leg.fault == reason for leg in legs) for reason in FAULTS}
+    # The built-in faults always, and any other a user's monitor named (in order of first failure).
+    reasons = list(FAULTS) + [
+        f for f in dict.fromkeys(leg.fault for leg in legs) if f is not None and f not in FAULTS
+    ]
+    failed = {reason: sum(leg.fault == reason for leg in legs) for reason in reasons}
     steady_rolled = sum(leg.steady_distance_m for leg in legs)
     steady_advance = sum(leg.steady_advance_m for leg in legs)
     drive_time = sum(leg.drive_time_s for leg in legs)

@@ -12,6 +12,9 @@ set down upright where it can stand (`PhysicsMover._recover`), and the run goes 
 given `LegLimits` (what is left of the run's budgets) also stops where the rover is once
 it has spent one of them: ``stopped_by`` names which; that is not a fault.
 
+Each control period's checks and measurements are monitors (`rover_sim.sim.monitors`),
+one per concern, run in order; a new fault is one more monitor given to the mover.
+
 Energy is counted twice: ``energy_j``, the motors' mechanical work, and ``drive_energy_j``,
 what the battery pays for it through the rover's `PowerModel` (motor and gear efficiency,
 and each drive motor's no-load power while it is commanded to turn). The hotel load is
@@ -28,7 +31,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -38,8 +40,21 @@ import numpy as np
 
 from rover_sim.episode import Move
 from rover_sim.episode.budget import LegLimits
-from rover_sim.episode.leg import Fault, LegReport, StoppedBy
+from rover_sim.episode.leg import LegReport, StoppedBy
 from rover_sim.sim.controller import ControllerParams, drive_command, wheel_commands
+from rover_sim.sim.monitors import (
+    Energy,
+    Instability,
+    LegMonitor,
+    LegState,
+    LegTimeout,
+    Odometry,
+    Progress,
+    Sinkage,
+    SlipCheck,
+    Tilt,
+    TipOver,
+)
 from rover_sim.sim.rover import SOJOURNER, RoverSpec
 from rover_sim.sim.scene import Scene, build_scene
 from rover_sim.sim.soil import RIGID, Ground
@@ -132,17 +147,12 @@ def _yaw_and_tilt(quaternion: Sequence[float]) -> tuple[float, float]:
     return yaw, math.degrees(math.acos(cos_tilt))
 
 
-def _forward_axis(quaternion: Sequence[float]) -> tuple[float, float, float]:
-    """The chassis's forward (x) axis in the world frame, from its (w, x, y, z) orientation."""
-    w, x, y, z = quaternion
-    return 1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)
-
-
 class PhysicsMover:
     """Drives the rover in MuJoCo. One scene per run, built in `reset`.
 
     ``soil``: the ground, rigid contact (`rover_sim.sim.soil.RIGID`, the default) or a
-    deformable `rover_sim.sim.soil.Soil`.
+    deformable `rover_sim.sim.soil.Soil`. ``monitors``: more `rover_sim.sim.monitors`
+    checks, run after the built-in ones every control period (a new fault is one of them).
     """
 
     mode = "physics"
@@ -154,8 +164,10 @@ class PhysicsMover:
         soil: Ground = RIGID,
         options: PhysicsOptions | None = None,
         observers: Sequence[PhysicsObserver] = (),
+        monitors: Sequence[LegMonitor] = (),
     ) -> None:
         self.rover = rover
+        self.extra_monitors = tuple(monitors)
         self.soil = soil
         self.options = options or PhysicsOptions()
         self.observers = tuple(observers)
@@ -250,12 +262,38 @@ class PhysicsMover:
 
     # -- one leg -----------------------------------------------------------------------
 
+    def _monitors(self) -> tuple[Instability, list[LegMonitor]]:
+        """This scene's monitors: the instability check, which reads the raw state, and the
+        ones after it, in order (`rover_sim.sim.monitors`), the caller's last."""
+        options, rover = self.options, self.rover
+        self._tilt = Tilt(options.tip_over_deg, LEVEL_POSE_TILT_DEG)
+        monitors: list[LegMonitor] = [
+            Odometry(self._sides, rover.wheel_radius_m),
+            Energy(self._wheel_power, rover.power.drive_w),
+            self._tilt,
+        ]
+        if self._coupling is not None:
+            coupling = self._coupling
+            monitors.append(Sinkage(lambda: coupling.sinkage_m))
+        monitors += [
+            TipOver(self._tilt),
+            SlipCheck(
+                fast_m_s=0.5 * options.controller.speed_limit_m_s, track_m=rover.track_m,
+                wheel_radius_m=rover.wheel_radius_m, steady_after_s=options.steady_after_s,
+                slip_limit=options.slip_limit,
+                window_periods=int(round(options.slip_window_s / self._period_s)),
+            ),
+            Progress(options.stuck_window_s, options.stuck_progress_m),
+            LegTimeout(),
+            *self.extra_monitors,
+        ]  # fmt: skip
+        return Instability(self.scene.data, self._warning_count), monitors
+
     def move(self, target_xy_m: np.ndarray, limits: LegLimits | None = None) -> Move:
         """Drive to ``target_xy_m`` (2,), stop, and report the measured stop; ``limits``:
         what the leg may spend (battery energy with the hotel load, time, distance)."""
         options = self.options
-        power_model = self.rover.power
-        hotel_w = power_model.hotel_w
+        hotel_w = self.rover.power.hotel_w
         limit_energy_j = limit_time_s = limit_distance_m = math.inf
         if limits is not None:
             limit_energy_j = math.inf if limits.energy_j is None else limits.energy_j
@@ -270,47 +308,38 @@ class PhysicsMover:
         x, y, yaw, tilt = self._pose()
         straight = math.hypot(target_x - x, target_y - y)
         budget_s = options.leg_time_base_s + options.leg_time_per_m_s * straight
-        wall_budget_s = options.leg_wall_s + options.leg_wall_per_simulated_s * budget_s
         # The loop reads the state once per control period as Python floats: at 20 Hz a
         # handful of small numpy calls would cost as much as the physics steps between them.
         qpos = data.qpos.tolist()
-        path_m = wheel_m = energy_j = battery_j = 0.0
-        power = self._wheel_power()
-        battery_w = power_model.drive_w(power, 0)
-        best, best_time = straight, data.time
-        fault: Fault | None = None
+        command = drive_command(x, y, yaw, target_x, target_y, options.controller)
+        leg = LegState(
+            target_x_m=target_x, target_y_m=target_y, start_time_s=start_time, start_wall_s=start_wall,
+            period_s=self._period_s, budget_s=budget_s,
+            wall_budget_s=options.leg_wall_s + options.leg_wall_per_simulated_s * budget_s,
+            time_s=data.time, qpos=qpos, previous_qpos=qpos, x_m=x, y_m=y, yaw_rad=yaw, tilt_deg=tilt,
+            command=command, steering_ready=False, turned_rad=self._wheel_angles(qpos),
+        )  # fmt: skip
+        instability, monitors = self._monitors()
+        instability.start(leg)
+        for monitor in monitors:
+            monitor.start(leg)
+        fault: str | None = None
         reached = False
-        warnings = self._warning_count()
-        leg_max_tilt = tilt
         radius = self.rover.wheel_radius_m
-        level_trail: list[tuple[float, float, float]] = []  # level poses of this leg, in order
         wheels, steered = self.rover.wheel_names, self.rover.steer_names
         coupling = self._coupling
-        turned = self._wheel_angles(qpos)
-        # Steady driving (the lab's slip): advance along the heading and rolled distance.
-        steady_since: float | None = None
-        steady_advance_m = steady_rolled_m = 0.0
-        fast_m_s = 0.5 * options.controller.speed_limit_m_s
-        # Slip check: the last slip_window_s of driving, as (advance, rolled) per period.
-        window: deque[tuple[float, float]] = deque(
-            maxlen=max(1, int(round(options.slip_window_s / self._period_s)))
-        )
-        window_advance_m = window_rolled_m = 0.0
-        sinkage_sum_m = sinkage_max_m = 0.0
-        periods = 0
 
         while True:
-            command = drive_command(x, y, yaw, target_x, target_y, options.controller)
             if command.arrived:
                 reached = True
                 break
-            if battery_j + hotel_w * (data.time - start_time) >= limit_energy_j:
+            if leg.battery_j + hotel_w * (data.time - start_time) >= limit_energy_j:
                 stopped_by = "energy"
                 break
             if data.time - start_time >= limit_time_s:
                 stopped_by = "time"
                 break
-            if path_m >= limit_distance_m:
+            if leg.path_m >= limit_distance_m:
                 stopped_by = "distance"
                 break
             angles, speeds = wheel_commands(command, self._wheel_xy, steered, wheel_radius_m=radius)
@@ -323,101 +352,49 @@ class PhysicsMover:
                 coupling.update()
             for observer in self.observers:
                 observer.on_physics_step(self.scene, target)
-            previous, qpos = qpos, data.qpos.tolist()
-            # A sum is finite only if every term is (a sum that overflows is unstable too).
-            if not math.isfinite(sum(qpos) + sum(data.qvel.tolist())) or self._warning_count() > warnings:
-                fault = "unstable"
+            leg.previous_qpos, qpos = qpos, data.qpos.tolist()
+            leg.qpos, leg.time_s, leg.drives_rad_s = qpos, data.time, drives
+            fault = instability.after_period(leg)
+            if fault is not None:
                 break
-            # Telemetry at the control rate: chassis path, wheel odometry, motor energy.
-            path_m += math.dist(qpos[0:3], previous[0:3])
-            turned_before, turned = turned, self._wheel_angles(qpos)
-            steps = [a - b for a, b in zip(turned, turned_before, strict=True)]
-            left, right = (sum([steps[i] for i in side]) / len(side) for side in self._sides)
-            wheel_m += abs(0.5 * (left + right)) * radius
-            new_power = self._wheel_power()
-            energy_j += 0.5 * (power + new_power) * self._period_s
-            new_battery_w = power_model.drive_w(new_power, sum([1 for v in drives if v != 0.0]))
-            battery_j += 0.5 * (battery_w + new_battery_w) * self._period_s
-            power, battery_w = new_power, new_battery_w
+            # What the other monitors read: the wheels' turn, the pose, this period's command.
+            turned_before, leg.turned_rad = leg.turned_rad, self._wheel_angles(qpos)
+            leg.steps_rad = [a - b for a, b in zip(leg.turned_rad, turned_before, strict=True)]
             x, y = qpos[0], qpos[1]
             yaw, tilt = _yaw_and_tilt(qpos[3:7])
-            leg_max_tilt = max(leg_max_tilt, tilt)
-            if coupling is not None:
-                sinkage = coupling.sinkage_m
-                sinkage_sum_m += sum(sinkage) / len(sinkage)
-                sinkage_max_m = max(sinkage_max_m, max(sinkage))
-            periods += 1
-            if tilt > options.tip_over_deg:
-                fault = "tip_over"
-                break
-            if tilt < LEVEL_POSE_TILT_DEG:
-                level_trail.append((x, y, yaw))
-            # Straight ahead at speed with the wheels turning: what the lab calls steady driving.
-            driving = (
-                ready
-                and command.forward_m_s >= fast_m_s
-                and abs(command.turn_rad_s) * self.rover.track_m < 0.1 * command.forward_m_s
-            )
-            if driving:
-                forward = _forward_axis(qpos[3:7])
-                advance = sum([(qpos[k] - previous[k]) * forward[k] for k in range(3)])
-                rolled = sum(steps) / len(steps) * radius
-                if steady_since is None:
-                    steady_since = data.time
-                if data.time - steady_since >= options.steady_after_s:
-                    steady_advance_m += advance
-                    steady_rolled_m += rolled
-                if len(window) == window.maxlen:
-                    old_advance, old_rolled = window[0]
-                    window_advance_m -= old_advance
-                    window_rolled_m -= old_rolled
-                window.append((advance, rolled))
-                window_advance_m += advance
-                window_rolled_m += rolled
-                if (
-                    len(window) == window.maxlen
-                    and window_rolled_m > 0
-                    and 1.0 - window_advance_m / window_rolled_m > options.slip_limit
-                ):
-                    fault = "stuck"
+            leg.x_m, leg.y_m, leg.yaw_rad, leg.tilt_deg = x, y, yaw, tilt
+            leg.steering_ready = ready
+            for monitor in monitors:
+                fault = monitor.after_period(leg)
+                if fault is not None:
                     break
-            else:
-                steady_since = None
-            if command.distance_m < best - options.stuck_progress_m:
-                best, best_time = command.distance_m, data.time
-            if data.time - best_time > options.stuck_window_s:
-                fault = "stuck"
+            if fault is not None:
                 break
-            if data.time - start_time > budget_s or time.perf_counter() - start_wall > wall_budget_s:
-                fault = "timeout"
-                break
+            command = drive_command(x, y, yaw, target_x, target_y, options.controller)
+            leg.command = command
 
         if fault in ("tip_over", "unstable"):
-            self._recover(level_trail, failed_at=(x, y))
+            self._recover(self._tilt.level_trail, failed_at=(x, y))
         self._settle(options.settle_max_s)
         drive_time = data.time - start_time
         x, y, yaw, tilt = self._pose()
         if tilt < LEVEL_POSE_TILT_DEG and math.isfinite(x + y):
             self._rest = (x, y, yaw)
-        self.max_tilt_deg = max(self.max_tilt_deg, leg_max_tilt)
+        self.max_tilt_deg = max(self.max_tilt_deg, self._tilt.max_tilt_deg)
         stop = np.array([x, y])
+        measured: dict[str, object] = {}
+        for monitor in monitors:
+            measured.update(monitor.report())
         report = LegReport(
             reached=reached and fault is None,
             fault=fault,
-            distance_m=path_m,
-            wheel_distance_m=wheel_m,
+            distance_m=leg.path_m,
             drive_time_s=drive_time,
-            energy_j=energy_j,
-            drive_energy_j=battery_j,
+            drive_energy_j=leg.battery_j,
             stopped_by=stopped_by,
-            max_tilt_deg=leg_max_tilt,
             miss_m=float(np.linalg.norm(stop - target)),
             wall_s=time.perf_counter() - start_wall,
-            steady_distance_m=steady_rolled_m,
-            steady_advance_m=steady_advance_m,
-            steady_slip=1.0 - steady_advance_m / steady_rolled_m if steady_rolled_m > 0 else None,
-            sinkage_mean_m=sinkage_sum_m / periods if periods else 0.0,
-            sinkage_max_m=sinkage_max_m,
+            **measured,  # type: ignore[arg-type]
         )
         return Move(stop, reached=report.reached, leg=report, stopped_by=stopped_by)
 
