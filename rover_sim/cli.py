@@ -39,6 +39,13 @@ def _run(args: argparse.Namespace) -> int:
     from rover_sim.runs.run import ProgressBar, execute
 
     config = _config(args)
+    if config.samples is not None and config.samples <= config.seed_samples:
+        print(
+            f"rover-sim: warning: --samples {config.samples} takes no more than the {config.seed_samples} seed "
+            "samples, so the strategy never proposes a waypoint with a model to go by; give more samples, "
+            "or fewer with --seed-samples",
+            file=sys.stderr,
+        )
     callbacks = [] if args.quiet else [ProgressBar(f"{config.model}/{config.strategy}")]
     out = Path(args.out)
     try:

@@ -11,17 +11,19 @@ places, in this order:
 - `register` calls, from a user's own code.
 
 Anywhere a name is taken, ``package.module:attribute`` and ``path/to/file.py:attribute``
-also work, without registering. An unknown name is an error that lists the valid ones.
+also work, without registering. An unknown name is an error that lists the valid ones and,
+for a near miss, the closest ("did you mean").
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import importlib
 import importlib.util
 import inspect
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -40,6 +42,7 @@ __all__ = [
     "register",
     "resolve",
     "build",
+    "did_you_mean",
     "make_terrain",
     "make_model",
     "make_strategy",
@@ -230,6 +233,7 @@ def _resolve_path(spec: str, known: list[str], kind: str) -> Any:
     if not isinstance(spec, str) or ":" not in spec:
         raise UserError(
             f"unknown {kind} {spec!r}; expected one of {names} or module:Class or path/to/file.py:Class"
+            + did_you_mean(spec, known)
         )
     location, _, attribute = spec.rpartition(":")
     if not location or not attribute.isidentifier():
@@ -245,6 +249,14 @@ def _resolve_path(spec: str, known: list[str], kind: str) -> Any:
             f"{kind} module {location!r} raised {type(error).__name__} on import: {error}"
         ) from error
     return _attribute(module, attribute, f"{kind} module {location!r}")
+
+
+def did_you_mean(given: object, known: Sequence[str]) -> str:
+    """``"; did you mean 'X'?"`` for the known name closest to a mistyped one, else ``""``."""
+    if not isinstance(given, str):
+        return ""
+    close = difflib.get_close_matches(given, list(known), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def accepted_options(factory: Callable[..., Any]) -> set[str] | None:
@@ -277,6 +289,7 @@ def build(
         raise UserError(
             f"{kind} {spec!r} has no option {', '.join(map(repr, unknown))}; "
             f"accepted: {', '.join(sorted(accepted or ())) or 'none'}"
+            + "".join(did_you_mean(name, sorted(accepted or ())) for name in unknown)
         )
     arguments = {k: v for k, v in (offered or {}).items() if accepted is None or k in accepted}
     arguments.update(options)

@@ -29,7 +29,7 @@ PHYSICS = {"mujoco", "dm_control"}
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (
         "leaves",
-        ("rover_sim", "rover_sim.errors", "rover_sim.files", "rover_sim.colours", "rover_sim.registry"),
+        ("rover_sim", "rover_sim.errors", "rover_sim.files", "rover_sim.registry"),
     ),
     ("episode", ("rover_sim.episode",)),
     ("simulation", ("rover_sim.sim",)),
@@ -103,6 +103,19 @@ def _rover_sim_files() -> list[Path]:
 def test_every_rover_sim_module_has_a_layer():
     homeless = [_module_name(path) for path in _rover_sim_files() if layer_of(_module_name(path)) is None]
     assert not homeless, f"add these to a layer in LAYERS: {homeless}"
+
+
+def test_every_module_the_layers_list_exists():
+    listed = [module for _, members in LAYERS for module in members]
+    missing = [
+        module
+        for module in listed
+        if not (
+            ROOT.joinpath(*module.split(".")).with_suffix(".py").exists()
+            or ROOT.joinpath(*module.split(".")).is_dir()
+        )
+    ]
+    assert not missing, f"LAYERS lists modules that do not exist: {missing}"
 
 
 def test_no_rover_sim_import_runs_back_up_a_layer():

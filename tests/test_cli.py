@@ -64,6 +64,18 @@ def test_run_writes_metrics(tmp_path):
     assert document["timestep_s"] == 0.005
 
 
+def test_a_run_of_only_seed_samples_says_the_strategy_never_sees_a_model(tmp_path):
+    result = rover_sim(
+        "run", "--mode", "grid", "--terrain", "parabola", "--samples", "10", "--out", str(tmp_path / "r"), "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "warning: --samples 10 takes no more than the 10 seed samples" in result.stderr
+    quiet = rover_sim(
+        "run", "--mode", "grid", "--terrain", "parabola", "--samples", "11", "--out", str(tmp_path / "s"), "--quiet",
+    )  # fmt: skip
+    assert quiet.returncode == 0 and "warning" not in quiet.stderr
+
+
 def test_grid_mode_still_replicates_the_paper(tmp_path):
     out = tmp_path / "run"
     result = rover_sim("run", "--mode", "grid", "--samples", "12", "--out", str(out), "--quiet")
@@ -130,6 +142,8 @@ BAD_INPUT = [
     (["--terrain", "mars"], ["unknown terrain 'mars'", "parabola"]),
     (["--model", "svm"], ["unknown model 'svm'", "gp"]),
     (["--strategy", "zigzag"], ["unknown strategy 'zigzag'", "snake"]),
+    (["--strategy", "snak"], ["unknown strategy 'snak'", "did you mean 'snake'?"]),
+    (["--terrain-option", "grid_sise=5"], ["no option 'grid_sise'", "did you mean 'grid_size'?"]),
     (["--strategy", "nowhere.py:Walk"], ["does not exist"]),
     (["--samples", "-5"], ["--samples", "-5"]),
     (["--samples", "5"], ["at least the 10 seed samples"]),
