@@ -94,8 +94,8 @@ def _summary(document: dict, out: Path) -> str:
             f"  on {document.get('soil', 'rigid')}: slip while driving straight "
             + ("n/a" if document.get("steady_slip") is None else f"{100 * document['steady_slip']:.1f} %")
             + f", sinkage {1000 * document['sinkage_mean_m']:.1f} mm mean, {1000 * document['sinkage_max_m']:.1f} mm max",
-            f"  drive time {document['drive_time_s'][-1] / 60:.1f} min simulated, energy {document['energy_j'][-1]:.0f} J, "
-            f"max tilt {document['max_tilt_deg']:.1f}°",
+            f"  drive time {document['drive_time_s'][-1] / 60:.1f} min simulated, motors' mechanical work "
+            f"{document['energy_j'][-1]:.0f} J, max tilt {document['max_tilt_deg']:.1f}°",
             f"  waypoints reached:             {100 * document['waypoints_reached']:.0f} %"
             + (f" (failed legs: {failed})" if failed else ""),
         ]
@@ -105,8 +105,9 @@ def _summary(document: dict, out: Path) -> str:
                 f"{key.removesuffix('_j')} {terms[key][-1] / 1000:.3g}" for key in terms if key != "total_j"
             ) if document["samples"] else ""  # fmt: skip
             lines.append(
-                f"  battery: {document['battery_energy_j'] / 1000:.4g} kJ ({parts} kJ), mission time "
-                f"{document['mission_time_s'] / 3600:.2f} h"
+                f"  battery drawn: {document['battery_energy_j'] / 1000:.4g} kJ ({parts} kJ: the drive motors "
+                f"through their efficiency, the hotel load all the while, measurements and computing), mission "
+                f"time {document['mission_time_s'] / 3600:.2f} h"
             )
     if document.get("ended_by", "samples") != "samples":
         budget = document["budget"]

@@ -60,6 +60,8 @@ def test_run_writes_metrics(tmp_path):
     assert document["strategy"] == "spiral" and document["noise_variance"] == 0.02
     assert len(document["samples"]) == 15
     assert "grid distance" in result.stdout and "physical distance" in result.stdout
+    # Each energy figure says what it is: the motors' work, and what the battery paid for everything.
+    assert "motors' mechanical work" in result.stdout and "battery drawn:" in result.stdout
     assert document["mode"] == "physics" and len(document["physical_distance_m"]) == 15
     assert document["timestep_s"] == 0.005
 
