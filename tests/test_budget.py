@@ -475,7 +475,7 @@ def test_the_campaign_report_plots_error_against_energy_and_pairs_the_strategies
     paired = (tmp_path / "report" / "paired.md").read_text()
     assert "| ramp | GP | AL-local | cost-aware | 2 |" in paired
     summary = (tmp_path / "report" / "summary.md").read_text()
-    assert "battery kJ" in summary and "ended by budget" in summary
+    assert "battery (kJ)" in summary and "ended by budget (trials)" in summary
 
 
 def test_the_report_rebuilds_the_energy_from_the_log_alone(tmp_path):

@@ -514,3 +514,22 @@ def test_bnn_lockstep_groups_on_ray_give_the_local_results(tmp_path, ray_head):
     assert sorted(on_ray["finished"]) == sorted(local["finished"]) and len(local["finished"]) == 4
     assert sorted(on_ray["failed"]) == sorted(local["failed"]) and len(local["failed"]) == 2
     assert_same_trials(tmp_path / "ray", tmp_path / "local", local["finished"], predictions=True)
+
+
+def test_every_number_in_a_campaign_table_names_its_unit():
+    from rover_sim.records.tables import markdown_table
+
+    row = {
+        "terrain": "parabola", "model": "gp", "strategy": "snake", "trials": 1, "converged": 1,
+        "ended_by_budget": 0,
+        **{key: [1.0] for key in (
+            "fit_s", "final_rms", "rms_c", "i_c", "d_c_units", "e_min_units", "distance_units", "physical_units",
+            "physical_d_c_units", "reached", "energy_j", "steady_slip_percent", "sinkage_mm", "failed_legs",
+            "battery_kj", "mission_h", "rms_energy_auc", "failed_per_km", "conv_energy_kj",
+        )},
+    }  # fmt: skip
+    header = markdown_table([row]).splitlines()[0].strip("|").split("|")
+    names = [name.strip() for name in header]
+    assert len(names) == 24
+    labels = {"terrain", "model", "strategy"}
+    assert all(name in labels or name.endswith(")") and "(" in name for name in names), names

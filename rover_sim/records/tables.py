@@ -108,39 +108,41 @@ def summarise(
 
 
 def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The rows as a Markdown table; physical columns appear when every row has them."""
+    """The rows as a Markdown table; physical columns appear when every row has them. Every
+    number's header gives its unit (paper units: the paper's distances, metres divided by
+    the terrain's metres_per_unit; field units: the science field's own)."""
     physical = bool(rows) and all("physical_units" in r for r in rows)
     columns = [
         ("terrain", lambda r: r["terrain"]),
         ("model", lambda r: r["model"].upper()),
         ("strategy", lambda r: r["strategy"]),
-        ("fit s/sample", lambda r: mean_sd(r["fit_s"])),
-        ("final RMS", lambda r: mean_sd(r["final_rms"])),
-        ("conv.", lambda r: f"{r['converged']}/{r['trials']}"),
-        ("RMS e_c", lambda r: mean_sd(r["rms_c"])),
-        ("samples i_c", lambda r: mean_sd(r["i_c"])),
-        ("grid d_c", lambda r: mean_sd(r["d_c_units"])),
-        ("e_min", lambda r: mean_sd(r["e_min_units"])),
-        ("grid distance", lambda r: mean_sd(r["distance_units"])),
+        ("fit (s per sample)", lambda r: mean_sd(r["fit_s"])),
+        ("final RMS (field units)", lambda r: mean_sd(r["final_rms"])),
+        ("converged (trials)", lambda r: f"{r['converged']}/{r['trials']}"),
+        ("RMS e_c (field units)", lambda r: mean_sd(r["rms_c"])),
+        ("samples i_c (count)", lambda r: mean_sd(r["i_c"])),
+        ("grid d_c (paper units)", lambda r: mean_sd(r["d_c_units"])),
+        ("e_min (paper units)", lambda r: mean_sd(r["e_min_units"])),
+        ("grid distance (paper units)", lambda r: mean_sd(r["distance_units"])),
     ]
     if physical:
         columns += [
-            ("physical d_c", lambda r: mean_sd(r["physical_d_c_units"])),
-            ("physical distance", lambda r: mean_sd(r["physical_units"])),
-            ("reached", lambda r: mean_sd(r["reached"])),
-            ("energy J", lambda r: mean_sd(r["energy_j"])),
-            ("slip %", lambda r: mean_sd(r["steady_slip_percent"])),
-            ("sinkage mm", lambda r: mean_sd(r["sinkage_mm"])),
-            ("failed legs", lambda r: mean_sd(r["failed_legs"])),
+            ("physical d_c (paper units)", lambda r: mean_sd(r["physical_d_c_units"])),
+            ("physical distance (paper units)", lambda r: mean_sd(r["physical_units"])),
+            ("reached (fraction)", lambda r: mean_sd(r["reached"])),
+            ("motor work (J)", lambda r: mean_sd(r["energy_j"])),
+            ("steady slip (%)", lambda r: mean_sd(r["steady_slip_percent"])),
+            ("sinkage (mm)", lambda r: mean_sd(r["sinkage_mm"])),
+            ("failed legs (count)", lambda r: mean_sd(r["failed_legs"])),
         ]
     if bool(rows) and all("battery_kj" in r for r in rows):
         columns += [
-            ("battery kJ", lambda r: mean_sd(r["battery_kj"])),
-            ("mission h", lambda r: mean_sd(r["mission_h"])),
-            ("kJ to converge", lambda r: mean_sd(r["conv_energy_kj"])),
-            ("RMS·J area", lambda r: mean_sd(r["rms_energy_auc"])),
-            ("failed legs/km", lambda r: mean_sd(r["failed_per_km"])),
-            ("ended by budget", lambda r: f"{r['ended_by_budget']}/{r['trials']}"),
+            ("battery (kJ)", lambda r: mean_sd(r["battery_kj"])),
+            ("mission (h)", lambda r: mean_sd(r["mission_h"])),
+            ("to converge (kJ)", lambda r: mean_sd(r["conv_energy_kj"])),
+            ("RMS·J area (field units × J)", lambda r: mean_sd(r["rms_energy_auc"])),
+            ("failed legs (per km)", lambda r: mean_sd(r["failed_per_km"])),
+            ("ended by budget (trials)", lambda r: f"{r['ended_by_budget']}/{r['trials']}"),
         ]
     lines = ["| " + " | ".join(name for name, _ in columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(cell(r) for _, cell in columns) + " |" for r in rows]
