@@ -39,13 +39,6 @@ def _run(args: argparse.Namespace) -> int:
     from rover_sim.runs.run import ProgressBar, execute
 
     config = _config(args)
-    if config.samples is not None and config.samples <= config.seed_samples:
-        print(
-            f"rover-sim: warning: --samples {config.samples} takes no more than the {config.seed_samples} seed "
-            "samples, so the strategy never proposes a waypoint with a model to go by; give more samples, "
-            "or fewer with --seed-samples",
-            file=sys.stderr,
-        )
     callbacks = [] if args.quiet else [ProgressBar(f"{config.model}/{config.strategy}")]
     out = Path(args.out)
     try:
@@ -58,6 +51,14 @@ def _run(args: argparse.Namespace) -> int:
         )  # fmt: skip
         print(f"rover-sim: run interrupted; {where}run again with --overwrite to start over", file=sys.stderr)
         return 130
+    if config.samples is not None and config.samples <= config.seed_samples:
+        # Said once the run stands (a refused one says only why), before its summary.
+        print(
+            f"rover-sim: warning: --samples {config.samples} takes no more than the {config.seed_samples} seed "
+            "samples, so the strategy never proposed a waypoint with a model to go by; give more samples, "
+            "or fewer with --seed-samples",
+            file=sys.stderr,
+        )
     print(_summary(document, out))
     return 0
 
