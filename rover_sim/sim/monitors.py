@@ -175,28 +175,16 @@ class Energy:
 
 
 class Tilt:
-    """The leg's largest tilt, a tip-over past ``tip_over_deg``, and the level poses (below
-    ``level_deg``) of the leg, in order, that a recovery goes back to."""
+    """The leg's largest tilt (from its start pose on)."""
 
-    def __init__(self, tip_over_deg: float, level_deg: float) -> None:
-        self._tip_over_deg, self._level_deg = tip_over_deg, level_deg
+    def __init__(self) -> None:
         self.max_tilt_deg = 0.0
-        self.level_trail: list[tuple[float, float, float]] = []
 
     def start(self, leg: LegState) -> None:
         self.max_tilt_deg = leg.tilt_deg
-        self.level_trail = []
 
     def after_period(self, leg: LegState) -> str | None:
         self.max_tilt_deg = max(self.max_tilt_deg, leg.tilt_deg)
-        return None
-
-    def check(self, leg: LegState) -> str | None:
-        """The tip-over check, after the sinkage (the order the measurements were made in)."""
-        if leg.tilt_deg > self._tip_over_deg:
-            return "tip_over"
-        if leg.tilt_deg < self._level_deg:
-            self.level_trail.append((leg.x_m, leg.y_m, leg.yaw_rad))
         return None
 
     def report(self) -> dict[str, Any]:
@@ -204,16 +192,22 @@ class Tilt:
 
 
 class TipOver:
-    """`Tilt`'s fault check, a monitor of its own: it runs after the sinkage, as measured."""
+    """``tip_over`` past ``tip_over_deg``; else, below ``level_deg``, the pose joins the
+    leg's level poses, in order, that a recovery goes back to (``level_trail``)."""
 
-    def __init__(self, tilt: Tilt) -> None:
-        self._tilt = tilt
+    def __init__(self, tip_over_deg: float, level_deg: float) -> None:
+        self._tip_over_deg, self._level_deg = tip_over_deg, level_deg
+        self.level_trail: list[tuple[float, float, float]] = []
 
     def start(self, leg: LegState) -> None:
-        pass
+        self.level_trail = []
 
     def after_period(self, leg: LegState) -> str | None:
-        return self._tilt.check(leg)
+        if leg.tilt_deg > self._tip_over_deg:
+            return "tip_over"
+        if leg.tilt_deg < self._level_deg:
+            self.level_trail.append((leg.x_m, leg.y_m, leg.yaw_rad))
+        return None
 
     def report(self) -> dict[str, Any]:
         return {}

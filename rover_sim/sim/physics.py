@@ -262,21 +262,22 @@ class PhysicsMover:
 
     # -- one leg -----------------------------------------------------------------------
 
-    def _monitors(self) -> tuple[Instability, list[LegMonitor]]:
-        """This scene's monitors: the instability check, which reads the raw state, and the
-        ones after it, in order (`rover_sim.sim.monitors`), the caller's last."""
+    def _monitors(self) -> tuple[Instability, Tilt, TipOver, list[LegMonitor]]:
+        """One leg's monitors: the instability check, which reads the raw state; the tilt
+        and tip-over ones, whose records the mover reads after the leg; and every monitor
+        after the instability check, in order (`rover_sim.sim.monitors`), the caller's last."""
         options, rover = self.options, self.rover
-        self._tilt = Tilt(options.tip_over_deg, LEVEL_POSE_TILT_DEG)
+        tilt, tip_over = Tilt(), TipOver(options.tip_over_deg, LEVEL_POSE_TILT_DEG)
         monitors: list[LegMonitor] = [
             Odometry(self._sides, rover.wheel_radius_m),
             Energy(self._wheel_power, rover.power.drive_w),
-            self._tilt,
+            tilt,
         ]
         if self._coupling is not None:
             coupling = self._coupling
             monitors.append(Sinkage(lambda: coupling.sinkage_m))
         monitors += [
-            TipOver(self._tilt),
+            tip_over,
             SlipCheck(
                 fast_m_s=0.5 * options.controller.speed_limit_m_s, track_m=rover.track_m,
                 wheel_radius_m=rover.wheel_radius_m, steady_after_s=options.steady_after_s,
@@ -287,7 +288,7 @@ class PhysicsMover:
             LegTimeout(),
             *self.extra_monitors,
         ]  # fmt: skip
-        return Instability(self.scene.data, self._warning_count), monitors
+        return Instability(self.scene.data, self._warning_count), tilt, tip_over, monitors
 
     def move(self, target_xy_m: np.ndarray, limits: LegLimits | None = None) -> Move:
         """Drive to ``target_xy_m`` (2,), stop, and report the measured stop; ``limits``:
@@ -319,7 +320,7 @@ class PhysicsMover:
             time_s=data.time, qpos=qpos, previous_qpos=qpos, x_m=x, y_m=y, yaw_rad=yaw, tilt_deg=tilt,
             command=command, steering_ready=False, turned_rad=self._wheel_angles(qpos),
         )  # fmt: skip
-        instability, monitors = self._monitors()
+        instability, tilt_monitor, tip_over, monitors = self._monitors()
         instability.start(leg)
         for monitor in monitors:
             monitor.start(leg)
@@ -374,13 +375,13 @@ class PhysicsMover:
             leg.command = command
 
         if fault in ("tip_over", "unstable"):
-            self._recover(self._tilt.level_trail, failed_at=(x, y))
+            self._recover(tip_over.level_trail, failed_at=(x, y))
         self._settle(options.settle_max_s)
         drive_time = data.time - start_time
         x, y, yaw, tilt = self._pose()
         if tilt < LEVEL_POSE_TILT_DEG and math.isfinite(x + y):
             self._rest = (x, y, yaw)
-        self.max_tilt_deg = max(self.max_tilt_deg, self._tilt.max_tilt_deg)
+        self.max_tilt_deg = max(self.max_tilt_deg, tilt_monitor.max_tilt_deg)
         stop = np.array([x, y])
         measured: dict[str, object] = {}
         for monitor in monitors:
