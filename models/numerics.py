@@ -113,16 +113,21 @@ def setting_error() -> str | None:
     return f"{MODE_VARIABLE}={raw!r} is not a numerical mode; use one of: {', '.join(MODES)} (default {MODES[0]})"
 
 
-def _cpu_flags() -> set[str]:
+def _cpuinfo(keys: tuple[str, ...]) -> str | None:
+    """The first non-empty value of any of ``keys`` in Linux's /proc/cpuinfo, or None."""
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
-        return set()
+        return None
     for line in text.splitlines():
         key, _, value = line.partition(":")
-        if key.strip() in ("flags", "Features"):
-            return set(value.split())
-    return set()
+        if key.strip() in keys and value.strip():
+            return value.strip()
+    return None
+
+
+def _cpu_flags() -> set[str]:
+    return set((_cpuinfo(("flags", "Features")) or "").split())
 
 
 def _is_x86_64() -> bool:
@@ -223,17 +228,16 @@ def current() -> Numerics:
         reasons = []
         if error := setting_error():
             reasons.append(error)
-        wanted = MKL_BRANCHES[mode]
+        wanted, blas = MKL_BRANCHES[mode], _blas()
         if _is_x86_64():
             if branch is None:
-                reasons.append(f"torch's BLAS is {_blas()}, not MKL, so MKL's {wanted} branch cannot be set")
+                reasons.append(f"torch's BLAS is {blas}, not MKL, so MKL's {wanted} branch cannot be set")
             elif branch != wanted:
                 reasons.append(
                     f"MKL's reproducibility branch is {branch}, not {wanted}: torch ran a matrix "
                     "product before `models` was imported (or MKL_CBWR was changed)"
                 )
-        if mode == "exact" and _is_x86_64():
-            if capability != ATEN_CAPABILITY.upper():
+            if mode == "exact" and capability != ATEN_CAPABILITY.upper():
                 reasons.append(
                     f"torch's CPU capability is {capability}, not {ATEN_CAPABILITY.upper()}: torch ran a "
                     "kernel before `models` was imported, or this CPU lacks AVX2 and FMA"
@@ -241,7 +245,7 @@ def current() -> Numerics:
         _CURRENT = Numerics(
             mode=mode,
             architecture=platform.machine(),
-            blas=_blas(),
+            blas=blas,
             mkl_branch=branch,
             cpu_capability=capability,
             model_threads=MODEL_THREADS,
@@ -292,15 +296,7 @@ def describe_machine() -> dict[str, Any]:
     """Where this process runs: CPU model, vector extensions, torch, BLAS and the mode."""
     import torch
 
-    model = "unknown"
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() in ("model name", "Model", "CPU part") and value.strip():
-                model = value.strip()
-                break
-    if model == "unknown":
-        model = platform.processor() or platform.machine()
+    model = _cpuinfo(("model name", "Model", "CPU part")) or platform.processor() or platform.machine()
     flags = _cpu_flags()
     return {
         "cpu": model,
