@@ -68,6 +68,7 @@ __all__ = [
     "configure",
     "current",
     "describe_machine",
+    "environment_for",
     "model_threads",
     "setting_error",
     "warn_if_not_in_force",
@@ -132,6 +133,19 @@ def _cpu_flags() -> set[str]:
 
 def _is_x86_64() -> bool:
     return platform.machine().lower() in _X86_64
+
+
+#: The library variables `configure` sets: a child process in another mode must not inherit them.
+LIBRARY_VARIABLES = ("MKL_CBWR", "ATEN_CPU_CAPABILITY")
+
+
+def environment_for(mode: str) -> dict[str, str]:
+    """The environment for a child process in numerical mode ``mode``: this process's,
+    without the library variables of its own mode (the child's import of `models` sets
+    its mode's again), and ``ROVER_SIM_NUMERICS`` set to ``mode``."""
+    environment = {k: v for k, v in os.environ.items() if k not in LIBRARY_VARIABLES}
+    environment[MODE_VARIABLE] = mode
+    return environment
 
 
 def configure() -> None:

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -237,9 +236,14 @@ def _bnn_step_seconds(mode: str, seeds: int, iterations: int, passes: int, group
         f"    seconds.append((time.perf_counter() - started) / {group})\n"
         "print(json.dumps(seconds))"
     )
-    environment = dict(os.environ, ROVER_SIM_NUMERICS=mode)
+    from models.numerics import environment_for
+
     result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, cwd=HERE.parent, env=environment
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=HERE.parent,
+        env=environment_for(mode),
     )
     if result.returncode != 0:
         raise RuntimeError(f"the {mode}-mode BNN step failed: {result.stderr[-2000:]}")

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -82,7 +81,9 @@ def run_probe(mode: str, iterations: int, cpu: str | None) -> dict[str, object]:
         qemu = emulator()
         assert qemu is not None
         command = [qemu, "-cpu", cpu, *command]
-    environment = dict(os.environ, ROVER_SIM_NUMERICS=mode, PYTHONPATH=str(ROOT))
+    from models.numerics import environment_for
+
+    environment = dict(environment_for(mode), PYTHONPATH=str(ROOT))
     started = time.perf_counter()
     done = subprocess.run(command, env=environment, capture_output=True, text=True, check=False)
     if done.returncode != 0:

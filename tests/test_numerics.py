@@ -26,11 +26,7 @@ X86_64 = platform.machine().lower() in {"x86_64", "amd64"}
 
 
 def _python(code: str, **environment: str) -> subprocess.CompletedProcess[str]:
-    env = {
-        k: v
-        for k, v in os.environ.items()
-        if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY", numerics.MODE_VARIABLE)
-    }
+    env = numerics.environment_for("exact")
     env.update(environment, PYTHONPATH=str(ROOT))
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False)
 
@@ -103,6 +99,8 @@ def test_torch_arithmetic_before_models_leaves_the_mode_unset_and_says_so():
 
 
 def test_the_fast_mode_keeps_the_cpus_own_kernels_reproducibly():
+    # From this exact-mode process: the child gets none of its library settings.
+    assert not set(numerics.LIBRARY_VARIABLES) & set(numerics.environment_for("fast"))
     state = _probe(**{numerics.MODE_VARIABLE: "fast"})["state"]
     assert state["mode"] == "fast" and state["model_threads"] == 1 and state["in_force"]
     if X86_64:
@@ -112,8 +110,7 @@ def test_the_fast_mode_keeps_the_cpus_own_kernels_reproducibly():
 def test_networks_in_lockstep_equal_their_lone_fits_in_the_fast_mode_too():
     """The lockstep test of tests/test_models.py, in a process in the fast mode: MKL's AUTO
     branch keeps it bitwise (without the reproducible mode it fails on AMD CPUs)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY")}
-    env[numerics.MODE_VARIABLE] = "fast"
+    env = numerics.environment_for("fast")
     test = "tests/test_models.py::test_bnn_networks_fitted_together_end_bitwise_as_alone"
     done = subprocess.run(
         [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", test],
