@@ -16,6 +16,7 @@ import numpy as np
 
 __all__ = [
     "BudgetLeft",
+    "FailureCost",
     "Grid",
     "Leg",
     "LegCostPrior",
@@ -150,6 +151,24 @@ class BudgetLeft:
 
 
 @dataclass(frozen=True)
+class FailureCost:
+    """What a failed leg costs the mission beyond the leg itself: the mission's rules,
+    which the planner knows before it drives.
+
+    Attributes:
+        extraction_s: mission time lost to a failed leg (a stuck rover's extraction, a
+            tipped one's recovery), s; 0: a failure costs only what the leg spent.
+        extraction_j: the battery energy of that time (the hotel load over it), J; 0 in
+            grid mode.
+        tip_over_ends_run: a tip-over ends the mission.
+    """
+
+    extraction_s: float = 0.0
+    extraction_j: float = 0.0
+    tip_over_ends_run: bool = False
+
+
+@dataclass(frozen=True)
 class LegCostPrior:
     """What a leg is expected to cost on this rover and soil before any leg is driven:
     tabulated against the grade along the leg (physics mode; grid mode has none).
@@ -198,6 +217,7 @@ class Observation:
             budgets).
         cost_prior: what legs are expected to cost on this rover and soil
             (`LegCostPrior`), or None (grid mode).
+        failure_cost: what a failed leg costs beyond itself (`FailureCost`).
     """
 
     grid: Grid
@@ -214,6 +234,7 @@ class Observation:
     legs: tuple[Leg, ...] = ()
     budget_left: BudgetLeft = BudgetLeft()
     cost_prior: LegCostPrior | None = None
+    failure_cost: FailureCost = FailureCost()
 
     @property
     def sampled_mask(self) -> np.ndarray:

@@ -353,6 +353,10 @@ class Terrain:
         origin_world_m: (2,) where the local origin lies in the source data's frame.
         projection: the map projection of that frame (`Projection`), or None when it is
             no map (the analytic terrains) or the source did not say which.
+        mapped_elevation: the ground as an orbiter could map it, before the map product's
+            own resolution and error: the elevation without what no orbital map shows
+            (rocks and fresh craters below its resolution, `terrains.hazards`); None when
+            the map would show all of `elevation`.
     """
 
     name: str
@@ -373,6 +377,7 @@ class Terrain:
     field_units: str = ""
     origin_world_m: np.ndarray = field(default_factory=lambda: np.zeros(2))
     projection: Projection | None = None
+    mapped_elevation: Raster | None = None
 
     def __post_init__(self) -> None:
         arrays = {
@@ -423,6 +428,12 @@ class Terrain:
     def ground_at(self, xy: np.ndarray) -> np.ndarray:
         """Height (metres) of the ground the rover drives on at (..., 2) positions; NaN off the map."""
         return self.driving_surface.sample(xy)
+
+    @property
+    def orbital_source(self) -> Raster:
+        """What an orbital map of this terrain is made from: `mapped_elevation`, else the
+        elevation itself."""
+        return self.elevation if self.mapped_elevation is None else self.mapped_elevation
 
     def science_at(self, xy: np.ndarray) -> np.ndarray:
         """Noiseless science value at (..., 2) positions; NaN off the map or in gaps."""
