@@ -120,10 +120,13 @@ def _summary(document: dict, out: Path) -> str:
             ) if run.samples else ""  # fmt: skip
             lines.append(
                 f"  battery drawn: {spent.battery_energy_j / 1000:.4g} kJ ({parts} kJ: the drive motors "
-                f"through their efficiency, the hotel load all the while, measurements and computing), mission "
+                f"through their efficiency, the hotel load all the while, measurements, computing and failed legs' "
+                f"recovery), mission "
                 f"time {spent.mission_time_s / 3600:.2f} h"
             )
-    if run.ended_by != "samples":
+    if run.ended_by == "tip_over":
+        lines.append(f"  ended by a tip-over (--tip-over-ends-run) after {len(run.samples)} samples")
+    elif run.ended_by != "samples":
         key, unit = BUDGET_KEYS[run.ended_by]
         limit = f"{getattr(run.budget, key):g} {unit}"
         lines.append(f"  ended by the {run.ended_by} budget ({limit}) after {len(run.samples)} samples")

@@ -57,6 +57,8 @@ def test_the_ledger_prices_each_term_by_hand():
             "drive_s": 20.0,
             "measurement_s": 30.0,
             "compute_s": 3.0,
+            "recovery_j": 0.0,
+            "recovery_s": 0.0,
         }  # fmt: skip
     )
     ledger.add_sample(distance_m=1.0, drive_j=10.0, drive_s=5.0)
@@ -114,7 +116,8 @@ def test_without_a_budget_the_sample_count_ends_the_run():
     assert all(f is None for f in document["compute_flop"][:9]) and document["compute_flop"][10] > 0
     # Each sample's own terms add up to the cumulative ones.
     assert set(document["samples"][0]["cost"]) == {"drive_j", "hotel_j", "measurement_j", "compute_j",
-                                                   "drive_s", "measurement_s", "compute_s"}  # fmt: skip
+                                                   "recovery_j", "drive_s", "measurement_s", "compute_s",
+                                                   "recovery_s"}  # fmt: skip
     assert sum(s["cost"]["hotel_j"] for s in document["samples"]) == pytest.approx(terms["hotel_j"][-1])
 
 

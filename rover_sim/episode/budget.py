@@ -2,7 +2,9 @@
 
 Each sample costs, in this order: its leg (the drive motors through their efficiency and
 no-load losses, and the hotel load while driving, both counted by the mover, which also
-stops a leg where a budget runs out), its measurement (the instrument's time and power,
+stops a leg where a budget runs out), the recovery of a leg that failed (the mission time
+an extraction or a righting takes, `FailureCost`, and the hotel load over it), its
+measurement (the instrument's time and power,
 and the hotel load meanwhile), and the learner's fit and prediction that follow it (the
 floating-point work the model reports, at a reference rover computer's rate and power,
 and the hotel load meanwhile). Counting the learner's work, not its wall time, keeps a
@@ -34,9 +36,9 @@ BUDGET_KINDS = ("energy", "time", "distance")
 #: Each budget's key in `Budget.as_dict`, `EnergyLedger.left` and metrics.json, and its unit.
 BUDGET_KEYS = {"energy": ("energy_j", "J"), "time": ("time_s", "s"), "distance": ("distance_m", "m")}
 #: The battery energy terms, as metrics.json names them (each J, cumulative per sample).
-ENERGY_TERMS = ("drive_j", "hotel_j", "measurement_j", "compute_j")
+ENERGY_TERMS = ("drive_j", "hotel_j", "measurement_j", "compute_j", "recovery_j")
 #: The mission time terms (each s, cumulative per sample).
-TIME_TERMS = ("drive_s", "measurement_s", "compute_s")
+TIME_TERMS = ("drive_s", "measurement_s", "compute_s", "recovery_s")
 
 
 @dataclass(frozen=True)
@@ -222,10 +224,12 @@ class EnergyLedger:
         drive_j: float = 0.0,
         drive_s: float = 0.0,
         fit_flop: float = 0.0,
+        recovery_s: float = 0.0,
     ) -> dict[str, float]:
         """Book one sample: its leg (``drive_j`` is the battery's drive energy, the hotel
-        load not included), its measurement, and the learner's ``fit_flop`` after it.
-        Returns this sample's own terms."""
+        load not included), the recovery of a failed leg (``recovery_s`` of mission time,
+        the hotel load over it in ``recovery_j``), its measurement, and the learner's
+        ``fit_flop`` after it. Returns this sample's own terms."""
         own = {k: 0.0 for k in (*ENERGY_TERMS, *TIME_TERMS)}
         power = self.power
         if power is not None:
@@ -238,6 +242,8 @@ class EnergyLedger:
                 hotel_j=power.hotel_w * (drive_s + power.measurement_time_s + compute_s),
                 measurement_j=power.measurement_w * power.measurement_time_s,
                 compute_j=power.computer_w * compute_s,
+                recovery_s=recovery_s,
+                recovery_j=power.hotel_w * recovery_s,
             )
         for key, value in own.items():
             self._totals[key] += value

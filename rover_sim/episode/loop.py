@@ -8,7 +8,10 @@ never change what it computes.
 A run ends after its sample count, or earlier when a budget (`rover_sim.episode.budget`)
 is spent: a leg that runs out stops where the rover is, which takes its last sample there,
 and a run with too little left for another leg and measurement ends before it;
-``EpisodeResult.ended_by`` says which.
+``EpisodeResult.ended_by`` says which. A failed leg costs what the mission's rules say
+(`strategies.base.FailureCost`): the recovery's time and its hotel load, or, for a
+tip-over where it ends the mission, the run itself (``ended_by`` "tip_over"; the sample
+is still taken where the rover came to rest).
 """
 
 from __future__ import annotations
@@ -33,7 +36,16 @@ from rover_sim.episode.metrics import (
     rms_error,
     settling_convergence,
 )
-from strategies.base import BudgetLeft, Grid, Leg, LegCostPrior, Observation, Strategy, TerrainView
+from strategies.base import (
+    BudgetLeft,
+    FailureCost,
+    Grid,
+    Leg,
+    LegCostPrior,
+    Observation,
+    Strategy,
+    TerrainView,
+)
 from terrains.base import Terrain
 
 __all__ = [
@@ -179,7 +191,8 @@ class EpisodeResult:
     wall_seconds: float
     #: Why a metric is None although the run got that far: {metric: reason}.
     null_reasons: dict[str, str] = field(default_factory=dict)
-    #: What ended the run: "samples" (its count) or a budget ("energy", "time", "distance").
+    #: What ended the run: "samples" (its count), a budget ("energy", "time", "distance"), or
+    #: "tip_over" (a tip-over where it ends the mission).
     ended_by: str = "samples"
     #: The books (`EnergyLedger`): what was left, and the distance driven per sample.
     ledger: EnergyLedger | None = None
@@ -345,6 +358,9 @@ class Episode:
             leg, measurement and computing (`EnergyLedger`).
         cost_prior: what legs are expected to cost (`strategies.base.LegCostPrior`),
             handed to the strategy in every observation.
+        recovery_s: mission time a failed leg costs (a stuck rover's extraction, a tipped
+            one's righting), s, with the hotel load over it (physics mode); 0: none.
+        tip_over_ends_run: a tip-over ends the mission.
 
     Attributes:
         grid: the planning grid (`strategies.base.Grid`).
@@ -372,7 +388,11 @@ class Episode:
         budget: Budget | None = None,
         power: PowerModel | None = None,
         cost_prior: LegCostPrior | None = None,
+        recovery_s: float = 0.0,
+        tip_over_ends_run: bool = False,
     ) -> None:
+        if not (math.isfinite(recovery_s) and recovery_s >= 0):
+            raise ValueError(f"recovery_s must be a finite number >= 0, got {recovery_s!r}")
         if samples > terrain.num_cells:
             raise ValueError(f"samples={samples} exceeds the {terrain.num_cells} planning cells")
         self._started = time.perf_counter()
@@ -386,6 +406,11 @@ class Episode:
             )
         self.power = power if mover.mode != "grid" else None
         self.cost_prior = cost_prior
+        self.failure_cost = FailureCost(
+            extraction_s=float(recovery_s),
+            extraction_j=0.0 if self.power is None else self.power.hotel_w * float(recovery_s),
+            tip_over_ends_run=bool(tip_over_ends_run),
+        )
         self.ledger = EnergyLedger(
             budget, self.power, brake_reserve_s=float(getattr(mover, "brake_reserve_s", 0.0))
         )
@@ -441,6 +466,7 @@ class Episode:
             legs=tuple(self.legs),
             budget_left=BudgetLeft(**self.ledger.left()),
             cost_prior=self.cost_prior,
+            failure_cost=self.failure_cost,
         )
 
     def step(self, proposal: object, *, unusable: str | None = None) -> Sample:
@@ -524,11 +550,14 @@ class Episode:
             self.predict_seconds.append(None)
             sample_flop = None
         leg = move.leg
+        fault = None if leg is None else leg.fault
+        ends_run = fault == "tip_over" and self.failure_cost.tip_over_ends_run
         own = self.ledger.add_sample(
             distance_m=_driven_m(leg, leg_start, position),
             drive_j=0.0 if leg is None else float(leg.drive_energy_j),
             drive_s=0.0 if leg is None else float(leg.drive_time_s),
             fit_flop=sample_flop or 0.0,
+            recovery_s=self.failure_cost.extraction_s if fault is not None and not ends_run else 0.0,
         )
         sample = dataclasses.replace(
             sample, cost=own if self.power is not None else None, compute_flop=sample_flop
@@ -543,6 +572,9 @@ class Episode:
             callback.on_sample(sample, error, spread)
         if move.stopped_by is not None:
             self.ended_by = str(move.stopped_by)
+            self._stopped = True
+        elif ends_run:
+            self.ended_by = "tip_over"
             self._stopped = True
         self.observation = self._observe()
         return sample

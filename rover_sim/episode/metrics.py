@@ -232,7 +232,7 @@ def budget_metrics(
         series: dict[str, list[float]] = {key: [] for key in keys}
         for cost in costs:
             for key in keys:
-                totals[key] += cost[key]
+                totals[key] += cost.get(key, 0.0)  # a log from before a term existed lacks it
                 series[key].append(totals[key])
         return series
 

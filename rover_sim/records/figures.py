@@ -154,6 +154,7 @@ ENERGY_TERM_STYLES = (
     ("hotel_j", "hotel load", "tab:gray"),
     ("measurement_j", "measurements", "tab:green"),
     ("compute_j", "learner's computing", "tab:purple"),
+    ("recovery_j", "failed legs' recovery (hotel load)", "tab:orange"),
 )
 #: Faults as the slope map marks them.
 FAULT_MARKERS = {"stuck": "X", "timeout": "v", "tip_over": "^", "unstable": "D"}
@@ -202,9 +203,11 @@ def _energy_figure(run: _RunView, elevation: ElevationLike | None, track_xy: np.
     ax_error.grid(True, which="both", alpha=0.3)
 
     x = run.sample_number
-    stacked = [np.array(getattr(terms, key), dtype=np.float64) / 1000 for key, _, _ in ENERGY_TERM_STYLES]
-    ax_terms.stackplot(x, *stacked, labels=[label for _, label, _ in ENERGY_TERM_STYLES],
-                       colors=[colour for _, _, colour in ENERGY_TERM_STYLES], alpha=0.8)  # fmt: skip
+    # A term that was never spent (no failed leg to recover) stays out of the stack and its legend.
+    styles = [style for style in ENERGY_TERM_STYLES if style[0] != "recovery_j" or any(terms.recovery_j)]
+    stacked = [np.array(getattr(terms, key), dtype=np.float64) / 1000 for key, _, _ in styles]
+    ax_terms.stackplot(x, *stacked, labels=[label for _, label, _ in styles],
+                       colors=[colour for _, _, colour in styles], alpha=0.8)  # fmt: skip
     ax_terms.set_xlabel("samples taken")
     ax_terms.set_ylabel("cumulative battery energy (kJ)")
     ax_terms.set_title("where the energy went")

@@ -37,6 +37,7 @@ from models.numerics import Numerics
 from rover_sim.episode.budget import PowerModel
 from rover_sim.episode.leg import LegReport, StoppedBy
 from rover_sim.errors import UserError
+from rover_sim.sim.soil import SoilDraw
 
 __all__ = [
     "FLATTEN",
@@ -57,7 +58,7 @@ FLATTEN = {"flatten": True}
 #: Field metadata: the key is left out when its value is None.
 OMIT_NONE = {"omit_none": True}
 
-EndedBy = Literal["samples", "energy", "time", "distance"]
+EndedBy = Literal["samples", "energy", "time", "distance", "tip_over"]
 Mode = Literal["grid", "physics"]
 
 
@@ -80,6 +81,9 @@ class SampleCost:
     drive_s: float
     measurement_s: float
     compute_s: float
+    #: A failed leg's recovery (`rover_sim.episode.budget`); 0 in logs from before it existed.
+    recovery_j: float = 0.0
+    recovery_s: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -172,6 +176,8 @@ class PhysicsMetrics:
     body: str | None = field(default=None, metadata=OMIT_NONE)
     rover: str = "sojourner"
     soil: str = "rigid"
+    #: The soil the wheels drove on, drawn from ``soil``'s published ranges (--soil-variation).
+    soil_draw: SoilDraw | None = field(default=None, metadata=OMIT_NONE)
     # None only in a report rebuilt from a log, which does not record them.
     gravity_m_s2: float | None = None
     timestep_s: float | None = None
@@ -191,6 +197,8 @@ class EnergyTerms:
     measurement_j: tuple[float, ...]
     compute_j: tuple[float, ...]
     total_j: tuple[float, ...]
+    #: Failed legs' recovery; empty in files from before it existed.
+    recovery_j: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -201,6 +209,8 @@ class TimeTerms:
     measurement_s: tuple[float, ...]
     compute_s: tuple[float, ...]
     total_s: tuple[float, ...]
+    #: Failed legs' recovery; empty in files from before it existed.
+    recovery_s: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -501,7 +511,8 @@ def json_schema() -> dict[str, Any]:
     top = _object_schema(MetricsDocument, defs)
     top["properties"]["schema_version"] = {"const": SCHEMA_VERSION}
     # Physics runs carry the physics metrics; grid runs do not.
-    physics_keys = [k for k in _own_keys(PhysicsMetrics) if k not in ("body", "power_model")]
+    optional = {f.name for f in dataclasses.fields(PhysicsMetrics) if f.metadata.get("omit_none")}
+    physics_keys = [k for k in _own_keys(PhysicsMetrics) if k not in optional]
     top["allOf"] = [
         *top.get("allOf", []),
         {

@@ -436,9 +436,9 @@ _COST = _object(
     "What this sample cost the battery and the clock, by term",
     {
         **{name: _number(f"Battery energy: {name.removesuffix('_j')}, J")
-           for name in ("drive_j", "hotel_j", "measurement_j", "compute_j")},
+           for name in ("drive_j", "hotel_j", "measurement_j", "compute_j", "recovery_j")},
         **{name: _number(f"Mission time: {name.removesuffix('_s')}, s")
-           for name in ("drive_s", "measurement_s", "compute_s")},
+           for name in ("drive_s", "measurement_s", "compute_s", "recovery_s")},
     },
 )  # fmt: skip
 _SAMPLE_METRICS = _object(

@@ -325,6 +325,24 @@ class RunConfig:
         low_open=True,
         metavar="M",
     )
+    stuck_cost_s: float = option(
+        0.0,
+        help="mission time each failed leg costs: a stuck or timed-out rover's extraction, a tipped "
+        "one's righting (unless --tip-over-ends-run), paid in mission time and in the hotel load over "
+        "it; strategies know it (0: a failure costs only what its leg spent)",
+        flag="--stuck-cost-s",
+        unit="s",
+        low=0,
+        physics_only=True,
+        metavar="S",
+    )
+    tip_over_ends_run: bool = option(
+        False,
+        help="a tip-over ends the mission (the sample is taken where the rover came to rest); "
+        "without it the rover is set upright where it can stand and goes on",
+        flag="--tip-over-ends-run",
+        physics_only=True,
+    )
     # -- physics
     rover: str = option(
         "sojourner",
@@ -337,6 +355,15 @@ class RunConfig:
         help="the ground under the wheels: a name (see `rover-sim list`), module:NAME or file.py:NAME "
         "(default: the terrain's, rigid for every built-in terrain)",
         flag="--soil",
+        group="physics",
+        physics_only=True,
+    )
+    soil_variation: bool = option(
+        False,
+        help="a soil the rover does not know: the wheels drive on the soil drawn from its published "
+        "parameter ranges (one relative density for the strength parameters, seeded by --seed), while "
+        "the strategies' cost prior keeps the nominal soil; metrics.json and the log record the draw",
+        flag="--soil-variation",
         group="physics",
         physics_only=True,
     )

@@ -134,6 +134,7 @@ def metrics_record(
             body=config.body,
             rover=config.rover,
             soil=mover_soil(config, terrain),
+            soil_draw=physics_ground(config, terrain)[2],
             gravity_m_s2=mover_gravity(config, terrain),
             timestep_s=mover_timestep(config),
             power_model=power,  # the power model the run's books were kept with
@@ -228,6 +229,36 @@ def mover_soil(config: RunConfig, terrain: Terrain) -> str:
     return config.soil if config.soil is not None else terrain.default_soil
 
 
+#: The spawn key of the soil draw's random stream (`physics_ground`), apart from the
+#: episode's own (the start, the strategy and the noise: `rover_sim.episode.Episode`).
+SOIL_DRAW_STREAM = 26
+
+
+def physics_ground(config: RunConfig, terrain: Terrain) -> tuple[Any, Any, Any]:
+    """The soil the strategies' cost prior knows (the nominal one, `mover_soil`), the one
+    the wheels drive on, and the draw (`rover_sim.sim.soil.SoilDraw`) that made it, or None:
+    with ``--soil-variation`` a soil drawn from the nominal one's published ranges, from the
+    run's seed; else the nominal soil itself.
+
+    Raises:
+        UserError: a bad soil name, or a variation asked of a soil without published ranges.
+    """
+    from rover_sim.sim.soil import ReeceSoil, drawn_soil
+
+    name = mover_soil(config, terrain)
+    nominal = make_soil(name)
+    if not config.soil_variation:
+        return nominal, nominal, None
+    if not isinstance(nominal, ReeceSoil):
+        raise UserError(
+            f"--soil-variation draws a Wong-Reece soil from its published ranges; the soil {name!r} is "
+            f"{type(nominal).__name__}: give a Wong-Reece soil (see `rover-sim list`)"
+        )
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(SOIL_DRAW_STREAM,)))
+    driven, draw = drawn_soil(nominal, rng)
+    return nominal, driven, draw
+
+
 def mover_timestep(config: RunConfig) -> float:
     """Physics step the run used, s."""
     return DEFAULT_TIMESTEP_S if config.timestep_s is None else float(config.timestep_s)
@@ -293,6 +324,7 @@ def run_metadata(
     model_options: dict[str, Any],
     strategy_options: dict[str, Any],
     soil: str | None = None,
+    soil_draw: Any = None,
 ) -> dict[str, dict[str, str]]:
     """The run's configuration and software versions, as string records for the MCAP log."""
     import platform
@@ -308,6 +340,8 @@ def run_metadata(
     settings["resolved_strategy_options"] = json.dumps(strategy_options)
     if soil is not None:
         settings["resolved_soil"] = json.dumps(soil)
+    if soil_draw is not None:
+        settings["soil_draw"] = json.dumps(soil_draw.as_dict())
     return {"config": settings, "versions": versions}
 
 
@@ -337,7 +371,7 @@ def build_parts(
     )
     model = make_model(config.model, seed=config.seed, **config.model_options)
     rover = make_rover(config.rover) if config.mode == "physics" else None
-    soil = make_soil(mover_soil(config, terrain)) if config.mode == "physics" else None
+    soil = physics_ground(config, terrain)[1] if config.mode == "physics" else None
     return samples, strategy, model, rover, soil
 
 
@@ -387,6 +421,7 @@ class Run:
                     model_options=options_of(self.model),
                     strategy_options=self.strategy_options,
                     soil=mover_soil(config, terrain) if config.mode == "physics" else None,
+                    soil_draw=physics_ground(config, terrain)[2] if config.mode == "physics" else None,
                 )
                 self.recorder = McapRecorder(out / "run.mcap", metadata=metadata)
                 callbacks.append(self.recorder)
@@ -429,8 +464,9 @@ class Run:
                     timestep_s=mover_timestep(config),
                 )
                 mover = PhysicsMover(options=options, observers=observers, rover=rover, soil=soil)
+                known_soil = physics_ground(config, terrain)[0]  # the nominal soil, whatever was drawn
                 cost_prior = leg_cost_prior(
-                    rover, soil, gravity_m_s2=options.gravity_m_s2, speed_m_s=controller.speed_limit_m_s
+                    rover, known_soil, gravity_m_s2=options.gravity_m_s2, speed_m_s=controller.speed_limit_m_s
                 )
             self.episode = Episode(
                 terrain,
@@ -445,6 +481,8 @@ class Run:
                 budget=config.budget,
                 power=None if rover is None else rover.power,
                 cost_prior=cost_prior,
+                recovery_s=float(config.stuck_cost_s),
+                tip_over_ends_run=config.tip_over_ends_run,
             )
         except BaseException:
             self.close()

@@ -34,8 +34,8 @@ every run had before soils existed, kept so that those runs stay reproducible.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, fields, replace
+from typing import TYPE_CHECKING, Any
 
 from rover_sim.errors import UserError
 from rover_sim.registry import resolve
@@ -73,6 +73,8 @@ __all__ = [
     "WheelOnSoil",
     "bulldozing_per_width",
     "make_soil",
+    "SoilDraw",
+    "drawn_soil",
     "wheel_model",
     "rover_wheel_model",
 ]
@@ -564,6 +566,96 @@ def rover_wheel_model(
         grouser_height_m=rover.grouser_height_m,
         static_load_n=rover.total_mass_kg * gravity_m_s2 / len(rover.wheel_names),
     )
+
+
+#: How each parameter moves with the soil's relative density in a draw (`drawn_soil`): +1
+#: with it, -1 against it; a parameter not named is drawn on its own. Denser regolith is
+#: stronger, in both cohesion and friction angle (Carrier, Olhoeft & Mendell 1991, *Lunar
+#: Sourcebook*, sec. 9.1, cohesion and friction angle of lunar soil against its relative
+#: density, from the Apollo soil mechanics experiments), stiffer in pressure-sinkage (Wong 2008, sec.
+#: 2.4: moduli rise with compaction), reaches its shear strength at a shorter shear
+#: displacement (a smaller K: Wong 2008, sec. 2.5, dense against loose sand), and peaks its
+#: normal stress further forward on the arc (Wong & Reece 1967, Table 1: c1 0.43 on compact
+#: sand, 0.18 on loose).
+DENSITY_TRENDS: dict[str, int] = {
+    "density_kg_m3": 1,
+    "friction_angle_deg": 1,
+    "cohesion_pa": 1,
+    "k_c": 1,
+    "k_phi": 1,
+    "shear_modulus_m": -1,
+    "max_stress_c1": 1,
+}
+#: A range spanning at least this ratio (high / low, low > 0) is drawn evenly in its logarithm.
+LOG_DRAW_RATIO = 10.0
+
+
+@dataclass(frozen=True)
+class SoilDraw:
+    """One soil drawn from a preset's published ranges (`drawn_soil`).
+
+    Attributes:
+        relative_density: the draw's quantile of density, 0 (the loosest the ranges allow)
+            to 1 (the densest), which sets every parameter of `DENSITY_TRENDS`.
+        parameters: every drawn parameter's value, by the name its `PublishedRange` has
+            (units in the names; a fitted parameter and a range of one value keep the preset's).
+        held: the parameters kept at the preset's value, with why.
+    """
+
+    relative_density: float
+    parameters: dict[str, float]
+    held: dict[str, str]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"relative_density": self.relative_density, "parameters": dict(self.parameters),
+                "held": dict(self.held)}  # fmt: skip
+
+
+def drawn_soil(soil: ReeceSoil, rng: Any) -> tuple[ReeceSoil, SoilDraw]:
+    """A soil the rover does not know: ``soil`` with each parameter drawn from its
+    published range (``rng``: a numpy Generator; the same state gives the same soil).
+
+    One relative density, uniform on [0, 1], places every parameter of `DENSITY_TRENDS` at
+    that quantile of its range (or the opposite one), so a draw is a physically consistent
+    soil, loose and weak or dense and strong, not an independent mix; the others are
+    uniform on their ranges, in the logarithm where the range spans `LOG_DRAW_RATIO` or
+    more. A fitted parameter keeps its value: its range is a search range, not a spread of
+    the soil's, and the fit's own uncertainty was not measured.
+
+    Raises:
+        UserError: the soil carries no published ranges to draw from.
+    """
+    if not soil.published:
+        raise UserError(
+            f"the soil {soil.source or type(soil).__name__!r} carries no published parameter ranges, so "
+            "--soil-variation has nothing to draw from; give a soil that does (see `rover-sim list`)"
+        )
+    density = float(rng.uniform())
+    shape_names = {f.name for f in fields(soil.shape)}
+    fields_of_soil, shape_fields, parameters, held = {}, {}, {}, {}
+    for name, published in soil.published:
+        if published.fitted:
+            held[name] = "fitted: its range is the fit's search range"
+            continue
+        if published.low == published.high:
+            held[name] = "its published range is one value"
+            continue
+        trend = DENSITY_TRENDS.get(name)
+        quantile = float(rng.uniform()) if trend is None else (density if trend > 0 else 1.0 - density)
+        low, high = published.low, published.high
+        if low > 0 and high / low >= LOG_DRAW_RATIO:
+            value = low * (high / low) ** quantile
+        else:
+            value = low + quantile * (high - low)
+        parameters[name] = value
+        (shape_fields if name in shape_names else fields_of_soil)[name] = value
+    drawn = replace(
+        soil,
+        **fields_of_soil,
+        shape=replace(soil.shape, **shape_fields),
+        source=f"{soil.source} (drawn from its published ranges at relative density {density:.3f})",
+    )
+    return drawn, SoilDraw(relative_density=density, parameters=parameters, held=held)
 
 
 def make_soil(spec: str) -> Ground:
