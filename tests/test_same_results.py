@@ -127,6 +127,8 @@ ADDED_SINCE_RECORD = {
     "driving_advance_m",
     "braking_distance_m",
     "braking_advance_m",
+    # the orbital map the strategy planned on (issue 26)
+    "orbital_map",
 }
 
 

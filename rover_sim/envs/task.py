@@ -24,9 +24,11 @@ from typing import Any
 import numpy as np
 
 from rover_sim.episode.budget import ENERGY_TERMS
+from rover_sim.episode.orbital import map_seed, orbital_map, terrain_view
 from rover_sim.errors import UserError
 from rover_sim.runs.options import RunConfig, run_options
 from rover_sim.runs.run import Run, build_parts, load_terrain, sample_dict, start_run
+from strategies.base import TerrainView
 
 __all__ = [
     "ACTIONS",
@@ -189,13 +191,20 @@ class ExploreTask:
         self.num_actions = len(MOVES) if action == "neighbour" else rows * cols
         self.run: Run | None = None
         self.episodes = 0
-        self._terrain_layers = self._terrain_arrays()
-        # Each layer's range: the map's own heights; slopes in [0, 90] and aspect in [0, 360] degrees.
+        # The map of seed 0: every episode's, unless the map has a height error, which each
+        # episode's seed draws anew (`reset` takes the run's view).
+        self._terrain_layers = self._terrain_arrays(
+            terrain_view(self.terrain, orbital_map(self.terrain, self.config.resolved_map, seed=map_seed(0)))
+        )
+        # Each layer's range: the map's own heights (any, where its error is drawn per
+        # episode); slopes in [0, 90] and aspect in [0, 360] degrees.
         layers = self._terrain_layers
         shape = layers.shape
         low = np.zeros(shape, dtype=np.float32)
         high = np.empty(shape, dtype=np.float32)
         low[0], high[0] = min(0.0, float(layers[0].min())), max(0.0, float(layers[0].max()))
+        if self.config.resolved_map.noise_m:
+            low[0], high[0] = -np.inf, np.inf
         high[1], high[2], high[3] = 90.0, 360.0, 90.0
         self._terrain_bounds = (low, high)
 
@@ -231,10 +240,8 @@ class ExploreTask:
             "fitted": ArraySpec((), np.int8, 0, 1, OBSERVATION_KEYS["fitted"]),
         }
 
-    def _terrain_arrays(self) -> np.ndarray:
-        from rover_sim.episode.loop import terrain_view
-
-        view = terrain_view(self.terrain)
+    def _terrain_arrays(self, view: TerrainView) -> np.ndarray:
+        """The view's layers (`TERRAIN_LAYERS`) on the lattice, (layers, rows, cols) float32."""
         layers = np.zeros((len(TERRAIN_LAYERS), *self.shape), dtype=np.float32)
         for k, name in enumerate(TERRAIN_LAYERS):
             layers[k] = self._on_lattice(np.nan_to_num(getattr(view, name), nan=0.0))
@@ -336,6 +343,7 @@ class ExploreTask:
         }
         self.run = start_run(config, out, terrain=self.terrain, with_strategy=False,
                              strategy_options=options)  # fmt: skip
+        self._terrain_layers = self._terrain_arrays(self.run.map_view)
         return self.observe()
 
     def step(self, action: int) -> tuple[dict[str, np.ndarray], float, bool, dict[str, Any]]:

@@ -2,7 +2,7 @@
 
 `loop` is the loop itself (fit, predict, score, propose, move, measure) and the `Mover`
 interface that a way of moving implements; `leg` the typed record of one leg; `metrics` holds the pure metric functions;
-`lockstep` batches several episodes' model fits. Nothing here imports MuJoCo: the
+`lockstep` batches several episodes' model fits; `orbital` makes the orbital map, what a strategy knows of the terrain. Nothing here imports MuJoCo: the
 physics mover lives one layer up, in `rover_sim.sim`, and plugs in as a `Mover`.
 """
 

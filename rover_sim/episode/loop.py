@@ -33,6 +33,7 @@ from rover_sim.episode.metrics import (
     rms_error,
     settling_convergence,
 )
+from rover_sim.episode.orbital import terrain_view
 from strategies.base import BudgetLeft, Grid, Leg, LegCostPrior, Observation, Strategy, TerrainView
 from terrains.base import Terrain
 
@@ -211,66 +212,6 @@ def grid_of(terrain: Terrain) -> Grid:
     )
 
 
-def _slope_gradient(terrain: Terrain) -> tuple[np.ndarray, np.ndarray]:
-    """(m,) height gradients d z / d x and d z / d y at the grid cells over one grid spacing
-    (central differences; one-sided at the map's edge or beside a hole)."""
-    xy = terrain.grid_xy_m
-    half = terrain.grid_spacing_m / 2
-    here = terrain.height_at(xy)
-    gradients = []
-    for axis in (0, 1):
-        step = np.zeros(2)
-        step[axis] = half
-        ahead, behind = terrain.height_at(xy + step), terrain.height_at(xy - step)
-        central = (ahead - behind) / (2 * half)
-        gradients.append(
-            np.where(
-                np.isfinite(central),
-                central,
-                np.where(np.isfinite(ahead), (ahead - here) / half, (here - behind) / half),
-            )
-        )
-    return gradients[0], gradients[1]
-
-
-def _rough_slope_deg(terrain: Terrain) -> np.ndarray:
-    """(m,) the 90th percentile of the elevation raster's own slopes within each cell's
-    square (one grid spacing on a side), degrees; NaN where the square has no data."""
-    raster = terrain.elevation
-    grad_y, grad_x = np.gradient(raster.values, raster.dy_m, raster.dx_m)
-    pixel_slope = np.degrees(np.arctan(np.hypot(grad_x, grad_y)))
-    half = terrain.grid_spacing_m / 2
-    rows, cols = raster.shape
-    out = np.full(terrain.num_cells, np.nan)
-    for i, (x, y) in enumerate(terrain.grid_xy_m):
-        c0 = max(0, int(np.ceil((x - half - raster.x0_m) / raster.dx_m - 1e-9)))
-        c1 = min(cols - 1, int(np.floor((x + half - raster.x0_m) / raster.dx_m + 1e-9)))
-        r0 = max(0, int(np.ceil((y - half - raster.y0_m) / raster.dy_m - 1e-9)))
-        r1 = min(rows - 1, int(np.floor((y + half - raster.y0_m) / raster.dy_m + 1e-9)))
-        square = pixel_slope[r0 : r1 + 1, c0 : c1 + 1]
-        known = square[np.isfinite(square)]
-        if known.size:
-            out[i] = float(np.percentile(known, 90))
-    return out
-
-
-def terrain_view(terrain: Terrain) -> TerrainView:
-    """The terrain as an orbiter maps it, on the planning grid: elevation, slope over one
-    grid spacing, aspect (the downhill compass direction, 0 north, 90 east) and the
-    roughness within each cell (`strategies.base.TerrainView`)."""
-    elevation = terrain.height_at(terrain.grid_xy_m)
-    grad_x, grad_y = _slope_gradient(terrain)
-    steepness = np.hypot(grad_x, grad_y)
-    slope = np.degrees(np.arctan(steepness))
-    aspect = np.degrees(np.arctan2(-grad_x, -grad_y)) % 360.0
-    aspect = np.where(slope < 0.01, 0.0, aspect)
-    aspect = np.where(np.isfinite(slope), aspect, np.nan)
-    rough = _rough_slope_deg(terrain)
-    for values in (elevation, slope, aspect, rough):
-        values.setflags(write=False)
-    return TerrainView(elevation_m=elevation, slope_deg=slope, aspect_deg=aspect, rough_slope_deg=rough)
-
-
 def _driven_m(leg: LegReport | None, start_xy_m: np.ndarray, stop_xy_m: np.ndarray) -> float:
     """Distance a leg drove: the physics mover's path, else the straight step (grid)."""
     if leg is not None:
@@ -345,6 +286,8 @@ class Episode:
             leg, measurement and computing (`EnergyLedger`).
         cost_prior: what legs are expected to cost (`strategies.base.LegCostPrior`),
             handed to the strategy in every observation.
+        view: the terrain as the strategy knows it, from the orbital map
+            (`rover_sim.episode.orbital`); default the exact map, ``terrain_view(terrain)``.
 
     Attributes:
         grid: the planning grid (`strategies.base.Grid`).
@@ -372,6 +315,7 @@ class Episode:
         budget: Budget | None = None,
         power: PowerModel | None = None,
         cost_prior: LegCostPrior | None = None,
+        view: TerrainView | None = None,
     ) -> None:
         if samples > terrain.num_cells:
             raise ValueError(f"samples={samples} exceeds the {terrain.num_cells} planning cells")
@@ -389,7 +333,12 @@ class Episode:
         self.ledger = EnergyLedger(
             budget, self.power, brake_reserve_s=float(getattr(mover, "brake_reserve_s", 0.0))
         )
-        self.view = terrain_view(terrain)
+        if view is not None and any(
+            np.shape(getattr(view, name)) != (terrain.num_cells,)
+            for name in ("elevation_m", "slope_deg", "aspect_deg", "rough_slope_deg")
+        ):
+            raise ValueError(f"the terrain view is not of this terrain's {terrain.num_cells} planning cells")
+        self.view = terrain_view(terrain) if view is None else view
         self.legs: list[Leg] = []
         self.ended_by = "samples"
         self._flop_unreported = False

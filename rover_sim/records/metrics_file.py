@@ -132,6 +132,17 @@ class BudgetRecord:
 
 
 @dataclass(frozen=True, kw_only=True)
+class OrbitalMapRecord:
+    """The orbital map the strategy planned on (`rover_sim.episode.orbital`): the ``--map``
+    product, and its posting and height error as the run used them, metres (None: the
+    orbital source's own posting; no error)."""
+
+    product: str = "exact"
+    resolution_m: float | None = None
+    noise_m: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
 class ProjectionRecord:
     """A terrain's map projection (`terrains.base.Projection.as_dict`)."""
 
@@ -255,6 +266,7 @@ class MetricsDocument:
     budget: BudgetRecord = field(default_factory=BudgetRecord)
     compute_flop: tuple[float | None, ...] = ()
     projection: ProjectionRecord | None = None
+    orbital_map: OrbitalMapRecord = field(default_factory=OrbitalMapRecord)
     numerics: Numerics | None = None
     physics: PhysicsMetrics | None = field(default=None, metadata=FLATTEN)
     driven_distance_m: tuple[float, ...] = ()

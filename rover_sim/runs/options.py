@@ -25,6 +25,7 @@ from typing import Any
 
 from rover_sim.episode import DEFAULT_SEED_SAMPLES
 from rover_sim.episode.budget import Budget
+from rover_sim.episode.orbital import MAP_PRESETS, MapProduct, map_product
 from rover_sim.errors import UserError
 from rover_sim.sim.timing import DEFAULT_TIMESTEP_S, MAX_TIMESTEP_S
 from terrains.base import GRAVITY_M_S2
@@ -216,6 +217,42 @@ class RunConfig:
         key_values=True,
         campaign=None,
         campaign_note="`[terrain_options.NAME]` tables, or a terrain entry's `options`",
+    )
+    map_product: str = option(
+        "exact",
+        help="the orbital map the strategy plans on (its terrain view), never the ground: exact, the terrain's "
+        "orbital source itself (the ground less its unseen hazards); lola, a LOLA-like polar gridded DEM "
+        "({lola}); nac, an LROC NAC-like stereo DTM ({nac}); both shrunk with --world-scale; "
+        "--map-resolution-m and --map-noise-m replace either part".format(
+            **{
+                name: f"{product.resolution_m:g} m posting, {product.noise_m:g} m height error"
+                for name, product in MAP_PRESETS.items()
+                if not product.exact
+            }
+        ),
+        flag="--map",
+        choices=tuple(MAP_PRESETS),
+        group="world",
+    )
+    map_resolution_m: float | None = option(
+        help="the orbital map's posting: its source area-averaged to pixels of this size, in the "
+        "terrain's metres, not shrunk with --world-scale (default: the --map product's)",
+        flag="--map-resolution-m",
+        unit="m",
+        low=0,
+        low_open=True,
+        group="world",
+        metavar="M",
+    )
+    map_noise_m: float | None = option(
+        help="standard deviation of the orbital map's Gaussian height error, independent per map pixel and "
+        "drawn from the run's seed, in the terrain's metres, not shrunk with --world-scale (default: "
+        "the --map product's)",
+        flag="--map-noise-m",
+        unit="m",
+        low=0,
+        group="world",
+        metavar="M",
     )
     # -- method
     model: str = option(
@@ -431,6 +468,18 @@ class RunConfig:
             name: getattr(self, name) for name in ("horizon", "stride") if getattr(self, name) is not None
         }
         return {**self.strategy_options, **given}
+
+    @property
+    def resolved_map(self) -> MapProduct:
+        """The orbital map product (`rover_sim.episode.orbital.map_product`): the ``--map``
+        preset shrunk with the world (``world_scale``, or the terrain option of that name;
+        a GeoTIFF is not shrunk), and ``--map-resolution-m`` / ``--map-noise-m`` where set."""
+        scale = self.world_scale if self.world_scale is not None else self.terrain_options.get("world_scale")
+        if self.dem or not isinstance(scale, (int, float)) or isinstance(scale, bool):
+            scale = 1.0
+        return map_product(
+            self.map_product, resolution_m=self.map_resolution_m, noise_m=self.map_noise_m, world_scale=scale
+        )
 
     @property
     def budget(self) -> Budget:

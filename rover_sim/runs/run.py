@@ -23,6 +23,7 @@ from rover_sim.episode.metrics import (
     physical_metrics,
     slip_null_reasons,
 )
+from rover_sim.episode.orbital import map_seed, orbital_map, terrain_view
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_npz_atomic
 from rover_sim.records.metrics_file import (
@@ -32,6 +33,7 @@ from rover_sim.records.metrics_file import (
     ConvergenceRecord,
     EnergyTerms,
     MetricsDocument,
+    OrbitalMapRecord,
     PhysicsConvergence,
     PhysicsMetrics,
     ProjectionRecord,
@@ -190,6 +192,7 @@ def metrics_record(
         compute_flop=tuple(s.compute_flop for s in result.samples),
         # The terrain's map projection (a GeoTIFF's, the lunar swath's); None: no map.
         projection=None if terrain.projection is None else ProjectionRecord(**terrain.projection.as_dict()),
+        orbital_map=OrbitalMapRecord(product=config.map_product, **config.resolved_map.as_dict()),
         # The numerical mode the models computed in: whether this run's numbers are the ones
         # every x86-64 machine gets for its seed.
         numerics=numerics.current(),
@@ -306,6 +309,7 @@ def run_metadata(
     settings = {key: json.dumps(value) for key, value in dataclasses.asdict(config).items()}
     settings["resolved_model_options"] = json.dumps(model_options)
     settings["resolved_strategy_options"] = json.dumps(strategy_options)
+    settings["resolved_map"] = json.dumps({"product": config.map_product, **config.resolved_map.as_dict()})
     if soil is not None:
         settings["resolved_soil"] = json.dumps(soil)
     return {"config": settings, "versions": versions}
@@ -351,6 +355,8 @@ class Run:
         config, terrain, samples: what runs, where, and how many samples.
         strategy: the configured strategy, or None (``with_strategy=False``).
         model: the learner. episode: the `Episode` being stepped.
+        map_view: what the strategy knows of the terrain (`strategies.base.TerrainView`):
+            the view of the configured orbital map (`rover_sim.episode.orbital`).
         strategy_options: the options recorded for what chose the waypoints.
     """
 
@@ -362,6 +368,10 @@ class Run:
         )
         self.strategy_options = (
             options_of(self.strategy) if setup.strategy_options is None else setup.strategy_options
+        )
+        # What the strategy knows of the terrain: the orbital map, never the ground it drives on.
+        self.map_view = terrain_view(
+            terrain, orbital_map(terrain, config.resolved_map, seed=map_seed(config.seed))
         )
         if record and out is not None and config.render and config.mode == "physics":
             from rover_sim.records.render import require_rendering
@@ -445,6 +455,7 @@ class Run:
                 budget=config.budget,
                 power=None if rover is None else rover.power,
                 cost_prior=cost_prior,
+                view=self.map_view,
             )
         except BaseException:
             self.close()
