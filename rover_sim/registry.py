@@ -46,6 +46,7 @@ __all__ = [
     "build",
     "did_you_mean",
     "make_terrain",
+    "build_terrain",
     "make_model",
     "make_strategy",
     "accepted_options",
@@ -257,18 +258,21 @@ def build(
     spec: str,
     *,
     offered: Mapping[str, Any] | None = None,
+    also_accepted: Sequence[str] = (),
 ) -> Any:
     """Call ``factory(**options)``; ``offered`` options are passed only where accepted.
 
-    Unknown ``options`` are an error that lists the accepted ones.
+    Unknown ``options`` are an error that lists the accepted ones, with ``also_accepted``
+    (options the caller takes off before calling, such as a terrain's hazard options).
     """
     accepted = accepted_options(factory)
     unknown = sorted(set(options) - accepted) if accepted is not None else []
     if unknown:
+        listed = sorted({*(accepted or ()), *also_accepted})
         raise UserError(
             f"{kind} {spec!r} has no option {', '.join(map(repr, unknown))}; "
-            f"accepted: {', '.join(sorted(accepted or ())) or 'none'}"
-            + "".join(did_you_mean(name, sorted(accepted or ())) for name in unknown)
+            f"accepted: {', '.join(listed) or 'none'}"
+            + "".join(did_you_mean(name, listed) for name in unknown)
         )
     arguments = {k: v for k, v in (offered or {}).items() if accepted is None or k in accepted}
     arguments.update(options)
@@ -348,12 +352,23 @@ def resolve(spec: str, kind: str) -> Any:
 
 
 def make_terrain(spec: str, **options: Any) -> terrains.Terrain:
-    """A terrain by name or plugin spec, built with keyword options."""
-    factory = resolve(spec, "terrain")
-    terrain = build(factory, options, "terrain", spec)
+    """A terrain by name or plugin spec, built with keyword options (`build_terrain`)."""
+    return build_terrain(resolve(spec, "terrain"), options, "terrain", spec)
+
+
+def build_terrain(
+    factory: Callable[..., Any], options: Mapping[str, Any], kind: str, spec: str
+) -> terrains.Terrain:
+    """``factory(**options)`` as a terrain, with the hazard options every terrain takes
+    (`terrains.hazards.HazardOptions`: rocks and small craters no orbital map shows)
+    taken off first and applied to the result (`terrains.hazards.with_hazards`)."""
+    from terrains.hazards import HAZARD_OPTION_NAMES, split_hazard_options, with_hazards
+
+    own, hazards = split_hazard_options(options)
+    terrain = build(factory, own, kind, spec, also_accepted=HAZARD_OPTION_NAMES)
     if not isinstance(terrain, terrains.Terrain):
-        raise UserError(f"terrain {spec!r} returned {type(terrain).__name__}, not a terrains.Terrain")
-    return terrain
+        raise UserError(f"{kind} {spec!r} returned {type(terrain).__name__}, not a terrains.Terrain")
+    return terrain if hazards is None else with_hazards(terrain, hazards)
 
 
 def make_model(spec: str, *, seed: int, **options: Any) -> models.Model:

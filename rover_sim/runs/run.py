@@ -42,7 +42,7 @@ from rover_sim.records.metrics_file import (
     TimeTerms,
     as_json,
 )
-from rover_sim.registry import build, make_model, make_strategy, make_terrain, options_of
+from rover_sim.registry import build_terrain, make_model, make_strategy, make_terrain, options_of
 from rover_sim.runs.options import RunConfig
 from rover_sim.sim.rover import make_rover
 from rover_sim.sim.soil import make_soil
@@ -58,7 +58,7 @@ def load_terrain(config: RunConfig) -> Terrain:
         from terrains.geotiff import terrain_from_geotiff
 
         factory = functools.partial(terrain_from_geotiff, config.dem, config.science)
-        return build(factory, config.resolved_terrain_options, "GeoTIFF terrain", config.dem)
+        return build_terrain(factory, config.resolved_terrain_options, "GeoTIFF terrain", config.dem)
     options = dict(config.terrain_options)
     if config.world_scale is not None:
         options["world_scale"] = config.world_scale
