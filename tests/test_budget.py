@@ -518,3 +518,78 @@ def test_the_shipped_budget_campaign_loads_with_its_documented_slices():
     # The command lines in the file's comments are the ones tested here.
     text = path.read_text()
     assert "--only models=gp" in text and "strategies=active-local,variance_per_cost,cost_aware" in text
+
+
+def test_the_cost_model_improves_on_its_prior_when_the_truth_lies_outside_its_linear_family(small_parabola):
+    # The model is linear in (1, d e_prior(g), d max(g, 0)); this rover's legs cost more per
+    # metre the longer they are (d^1.4), which no weights of that family reproduce.
+    grid = grid_of(small_parabola)
+    grade = 0.1
+    view = _view_of_a_ramp(grid, grade)
+    prior = leg_cost_prior(SOJOURNER, LUNAR_REGOLITH, gravity_m_s2=1.62, speed_m_s=0.2)
+    model = LegCostModel(prior)
+    rng = np.random.default_rng(1)
+
+    def truth(distance_m: float) -> float:
+        per_m = model.prior_energy_j(1.0, grade) - prior.per_leg_j
+        return 0.8 * per_m * distance_m**1.4 + 2.0 * prior.per_leg_j
+
+    test_distances = np.linspace(1.5, 8.0, 8)
+    legs: list[Leg] = []
+    for _ in range(30):
+        start = grid.xy_m[rng.integers(grid.size)]
+        distance = float(rng.uniform(1.0, 8.0))
+        end = start + np.array([distance, 0.0])
+        legs.append(Leg(start, end, distance, distance, truth(distance) * (1 + 0.05 * rng.standard_normal()),
+                        10.0, None, None, None, True))  # fmt: skip
+    prior_error = np.mean([abs(model.prior_energy_j(d, grade) / truth(d) - 1) for d in test_distances])
+    model.update(tuple(legs), view, grid)
+    learned = [model.energy_j(d, grade) for d in test_distances]
+    error = np.mean([abs(e / truth(d) - 1) for e, d in zip(learned, test_distances, strict=True)])
+    assert prior_error > 0.25
+    assert error < 0.5 * prior_error and error < 0.12
+    assert all(e > 0 for e in learned)
+
+
+def test_the_drive_energy_is_the_motors_work_through_their_efficiency_plus_their_no_load_losses():
+    # By hand, leg by leg on flat rigid ground: battery drive energy = mechanical work /
+    # (motor x gearhead efficiency) + no-load power x turning drive motors x time. The
+    # wheels turn for most of a leg (not while the rover settles at the end).
+    document = _run(samples=11, terrain_options={"slope_deg": 0.0, "grid_size": 5})
+    power, motors = SOJOURNER.power, len(SOJOURNER.wheel_names)
+    shares = []
+    for sample in document["samples"][1:]:
+        leg, cost = sample["leg"], sample["cost"]
+        no_load_j = leg["drive_energy_j"] - leg["energy_j"] / power.drive_efficiency
+        shares.append(no_load_j / (power.motor_no_load_w * motors * leg["drive_time_s"]))
+        assert cost["drive_j"] == leg["drive_energy_j"] and cost["drive_s"] == leg["drive_time_s"]
+        assert cost["hotel_j"] == pytest.approx(
+            power.hotel_w * (leg["drive_time_s"] + power.measurement_time_s + cost["compute_s"])
+        )
+        assert cost["measurement_j"] == pytest.approx(power.measurement_w * power.measurement_time_s)
+    assert min(shares) > 0.6 and max(shares) <= 1.0 + 1e-9, shares
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--budget-energy", "nan"], "must be a finite number, got nan"),
+        (["--budget-energy", "inf"], "must be a finite number, got inf"),
+        (["--budget-time", "nan"], "must be a finite number, got nan"),
+        (["--budget-energy", "0"], "> 0"),
+        (
+            ["--budget-energy", "100"],
+            "--budget-energy 100 J cannot pay for one measurement (240 J on sojourner",
+        ),
+        (["--budget-time", "30"], "--budget-time 30 s cannot pay for one measurement (60 s on sojourner)"),
+    ],
+)
+def test_a_budget_that_is_not_a_number_or_cannot_pay_for_one_measurement_is_refused(flags, message, tmp_path,
+                                                                                      capsys):  # fmt: skip
+    from rover_sim.cli import main
+
+    code = main(["run", "--terrain", "ramp", "--samples", "11", "--no-render", "--out", str(tmp_path / "run"),
+                 *flags])  # fmt: skip
+    error = capsys.readouterr().err
+    assert code == 2 and message in error and "Traceback" not in error
+    assert not (tmp_path / "run").exists()

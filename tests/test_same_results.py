@@ -127,7 +127,9 @@ ADDED_SINCE_RECORD = {
     "driving_advance_m",
     "braking_distance_m",
     "braking_advance_m",
-    # the orbital map the strategy planned on (issue 26)
+    # the orbital map the strategy planned on, and a failed leg's recovery (issue 26)
+    "recovery_j",
+    "recovery_s",
     "orbital_map",
 }
 
@@ -208,6 +210,8 @@ if __name__ == "__main__" and sys.argv[1:2] == ["--record"]:
         for case in chosen:
             document = _run(case, Path(folder) / case)
             # Where it was recorded, for the reader (not compared: it describes the machine).
-            document["recorded_on"] = describe_machine()
+            import mujoco
+
+            document["recorded_on"] = {**describe_machine(), "mujoco": mujoco.__version__}
             (RECORDS / f"{case}.json").write_text(json.dumps(document, indent=1) + "\n")
             print(f"recorded {case}")

@@ -376,7 +376,24 @@ def build_parts(
     model = make_model(config.model, seed=config.seed, **config.model_options)
     rover = make_rover(config.rover) if config.mode == "physics" else None
     soil = physics_ground(config, terrain)[1] if config.mode == "physics" else None
+    if rover is not None:
+        _check_budget_pays_a_measurement(config, rover.power, config.rover)
     return samples, strategy, model, rover, soil
+
+
+def _check_budget_pays_a_measurement(config: RunConfig, power: Any, rover_name: str) -> None:
+    """Refuse an energy or time budget that cannot pay for one measurement: such a run
+    could take no sample at all (the first is taken where the rover stands)."""
+    for flag, limit, needed, unit in (
+        ("--budget-energy", config.budget_energy_j, power.measurement_j, "J"),
+        ("--budget-time", config.budget_time_s, power.measurement_time_s, "s"),
+    ):
+        if limit is not None and limit < needed:
+            raise UserError(
+                f"{flag} {limit:g} {unit} cannot pay for one measurement ({needed:g} {unit} on {rover_name}"
+                f"{', the hotel load included' if unit == 'J' else ''}), so the run could take no sample; "
+                f"give at least {needed:g} {unit}"
+            )
 
 
 class Run:
