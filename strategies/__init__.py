@@ -20,6 +20,12 @@ BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
         "science-blind spiral from the centre outwards, every d_sample-th cell (option: stride)",
         {"label": "SB spiral"},
     ),
+    "lawnmower": (
+        "strategies.science_blind:Lawnmower",
+        "science-blind boustrophedon whose row and sample spacing fit the budget "
+        "(options: stride, reserve_fraction, max_samples)",
+        {"label": "lawnmower"},
+    ),
     "active": (
         "strategies.active:ActiveLearner",
         "active learner: step toward the largest variance in the horizon (option: horizon nn|local|global)",

@@ -11,7 +11,8 @@
   refuses legs whose predicted risk is too high: a chance of failing (learned from the
   legs so far against the roughest ground each crossed, from a prior at the slope the
   rover stops climbing at) above ``risk_limit``, a predicted slip above ``slip_limit``,
-  the place where a leg failed before, or a leg the budget left cannot pay for.
+  the place where a leg failed before, or a leg the budget left cannot pay for. With
+  ``risk_model=False`` only the last refusal stays (the ablation of its risk model).
 
 Both leg straight to the chosen cell, within their ``horizon`` (`VariancePerCost` anywhere,
 as the follow-up; `CostAware` among the 8-neighbours, as the paper's constrained learner,
@@ -30,7 +31,14 @@ from strategies.active import HORIZON_RADIUS_CELLS, lattice_distance, nearest_ri
 from strategies.base import Observation, Strategy, StrategyError
 from strategies.costs import FailureModel, LegCostModel, leg_grade, max_slope_along_deg
 
-__all__ = ["CostAware", "VariancePerCost"]
+__all__ = ["NEIGHBOURHOODS", "CostAware", "VariancePerCost"]
+
+#: How `CostAware` turns the variance of a cell and its 8-neighbours into the reduction a
+#: sample there brings: ``"mean"`` over those of them with data (every cell on a level
+#: footing, at the grid's edge and beside a gap as inside), or ``"sum"`` over them, the
+#: old score, which counts a cell with fewer neighbours as worth less (up to 9/4 at a
+#: corner), kept to reproduce the runs made with it.
+NEIGHBOURHOODS = ("mean", "sum")
 
 
 def _check_number(name: str, value: object, *, low: float, low_open: bool = False) -> float:
@@ -162,10 +170,11 @@ class VariancePerCost(Strategy):
 class CostAware(VariancePerCost):
     """Expected reduction of uncertainty per unit of expected cost, risky legs refused.
 
-    The reduction a sample at a cell brings is the model variance summed over the cell and
-    its 8-neighbours (a sample informs its surroundings; a kernel-free stand-in for the
-    reduction of the integrated variance that needs only the variance map), expected
-    over the leg's outcome: a leg that fails (`strategies.costs.FailureModel`, learned
+    The reduction a sample at a cell brings is the model variance over the cell and its
+    8-neighbours (a sample informs its surroundings; a kernel-free stand-in for the
+    reduction of the integrated variance that needs only the variance map; by default
+    their mean, so a cell at the edge or beside a gap is not worth less for having fewer
+    neighbours: `neighbourhood_variance`), expected over the leg's outcome: a leg that fails (`strategies.costs.FailureModel`, learned
     from the legs so far) brings nothing new and costs the time a failure takes. The
     score is that expected reduction over the expected cost (energy in J; metres in grid
     mode) raised to ``cost_weight``.
@@ -173,8 +182,12 @@ class CostAware(VariancePerCost):
     A leg is refused when its predicted chance of failing exceeds ``risk_limit``, its
     predicted steady slip (`strategies.costs.LegCostModel`) exceeds ``slip_limit``, it ends
     within one grid spacing of where a leg failed before, or (with an energy budget) the
-    energy left cannot pay for it. When every candidate is refused, the least risky one is
-    taken.
+    energy left cannot pay for it. When every candidate is refused, the least risky one
+    (the smallest sum of predicted chance of failing and slip) is taken.
+
+    With ``risk_model=False`` none of the risk model is used: no leg is refused for its
+    chance of failing, its slip or a failure there before, and the reduction and the cost
+    carry no failure term (the legs the energy left cannot pay for are still refused).
 
     Options:
         horizon: how far the next cell may lie: ``"nn"`` (default: the 8-neighbours, the
@@ -189,6 +202,9 @@ class CostAware(VariancePerCost):
         max_slope_deg: the roughness (`TerrainView.rough_slope_deg`) at which the failure
             prior puts the chance of failing at one half, degrees (default: the slope the
             cost prior says the rover stops climbing at; inf: a flat prior of 2 %).
+        risk_model: whether to use the risk model (default True; False: its ablation).
+        neighbourhood: ``"mean"`` (default) or ``"sum"``, the old, border-biased score
+            (`NEIGHBOURHOODS`).
     """
 
     #: What a failed leg costs beyond the leg itself, in the prior's per-leg overheads
@@ -203,8 +219,18 @@ class CostAware(VariancePerCost):
         risk_limit: float = 0.3,
         slip_limit: float = 0.5,
         max_slope_deg: float | None = None,
+        risk_model: bool = True,
+        neighbourhood: str = "mean",
     ) -> None:
         super().__init__(horizon=horizon)
+        if not isinstance(risk_model, (bool, np.bool_)):
+            raise StrategyError(f"risk_model must be true or false, got {risk_model!r}")
+        if neighbourhood not in NEIGHBOURHOODS:
+            raise StrategyError(
+                f"unknown neighbourhood {neighbourhood!r}; expected one of {', '.join(NEIGHBOURHOODS)}"
+            )
+        self.risk_model = bool(risk_model)
+        self.neighbourhood = neighbourhood
         self.cost_weight = _check_number("cost_weight", cost_weight, low=0.0)
         self.risk_limit = _check_number("risk_limit", risk_limit, low=0.0, low_open=True)
         self.slip_limit = _check_number("slip_limit", slip_limit, low=0.0, low_open=True)
@@ -219,6 +245,8 @@ class CostAware(VariancePerCost):
             "risk_limit": self.risk_limit,
             "slip_limit": self.slip_limit,
             "max_slope_deg": self.max_slope_deg,
+            "risk_model": self.risk_model,
+            "neighbourhood": self.neighbourhood,
         }
 
     def reset(self, grid, start_xy_m, rng) -> None:  # type: ignore[no-untyped-def]
@@ -275,15 +303,19 @@ class CostAware(VariancePerCost):
         free = self._free(observation)
         costs = self._model(observation)
         if observation.variance is None:
-            return self._xy(
-                self._seed_step(observation, free, lambda cells: self.safe_mask(observation, cells, costs))
-            )
+            allowed = (lambda cells: self.safe_mask(observation, cells, costs)) if self.risk_model else None
+            return self._xy(self._seed_step(observation, free, allowed))
         pool = self._in_horizon(observation, free)
         grades = self._grades(observation, pool)
-        chance, slip = self.risk(observation, pool, costs, grades)
-        safe = (chance <= self.risk_limit) & (slip <= self.slip_limit)
-        failure_j = 0.0 if costs.prior is None else self.FAILURE_OVERHEADS * costs.prior.per_leg_j
-        cost = self._leg_costs(observation, pool, costs, grades) + chance * failure_j
+        cost = self._leg_costs(observation, pool, costs, grades)
+        if self.risk_model:
+            chance, slip = self.risk(observation, pool, costs, grades)
+            safe = (chance <= self.risk_limit) & (slip <= self.slip_limit)
+            failure_j = 0.0 if costs.prior is None else self.FAILURE_OVERHEADS * costs.prior.per_leg_j
+            cost = cost + chance * failure_j
+        else:
+            chance = slip = np.zeros(len(pool))
+            safe = np.ones(len(pool), dtype=bool)
         energy_left = observation.budget_left.energy_j
         if energy_left is not None and costs.prior is not None:
             affordable = cost <= energy_left
@@ -291,12 +323,14 @@ class CostAware(VariancePerCost):
                 safe &= affordable
         if not safe.any():
             return self._xy(int(pool[int(np.argmin(chance + slip))]))
-        reduction = self._neighbourhood_variance(observation)[pool] * (1.0 - chance)
+        reduction = self.neighbourhood_variance(observation)[pool] * (1.0 - chance)
         score = np.where(safe, reduction / np.maximum(cost, 1e-12) ** self.cost_weight, -np.inf)
         return self._xy(int(pool[int(np.argmax(score))]))
 
-    def _neighbourhood_variance(self, observation: Observation) -> np.ndarray:
-        """(m,) the variance summed over each cell and its 8-neighbours (those with data)."""
+    def neighbourhood_variance(self, observation: Observation) -> np.ndarray:
+        """(m,) the reduction a sample at each cell is scored by (before its chance of
+        failing): the model variance (the field's units squared) over the cell and its
+        8-neighbours that have data, their mean (``neighbourhood="mean"``) or their sum."""
         if self._neighbours is None:
             grid = observation.grid
             lookup = grid.index_of_cells()
@@ -310,4 +344,8 @@ class CostAware(VariancePerCost):
             self._neighbours = np.array(pairs, dtype=np.int64).T  # (2, k): cell, neighbour (itself too)
         assert observation.variance is not None
         cell, neighbour = self._neighbours
-        return np.bincount(cell, weights=observation.variance[neighbour], minlength=observation.grid.size)
+        size = observation.grid.size
+        total = np.bincount(cell, weights=observation.variance[neighbour], minlength=size)
+        if self.neighbourhood == "sum":
+            return total
+        return total / np.bincount(cell, minlength=size)  # every cell counts itself: never 0

@@ -14,10 +14,11 @@ from strategies.science_blind import snake_path, spiral_path, stride_schedule
 from tests.conftest import NearestNeighbourModel
 
 STRATEGY_CASES = (
-    [("snake", {}), ("spiral", {})]
+    [("snake", {}), ("spiral", {}), ("lawnmower", {}), ("lawnmower", {"max_samples": 30})]
     + [("active", {"horizon": h}) for h in HORIZON_RADIUS_CELLS]
-    + [("variance_per_cost", {}), ("variance_per_cost", {"horizon": "local"})]
+    + [("variance_per_cost", {"horizon": h}) for h in ("global", "local", "nn")]
     + [("cost_aware", {}), ("cost_aware", {"horizon": "nn", "cost_weight": 2.0})]
+    + [("cost_aware", {"risk_model": False}), ("cost_aware", {"neighbourhood": "sum"})]
 )
 
 
