@@ -36,8 +36,9 @@ __all__ = ["NEIGHBOURHOODS", "CostAware", "VariancePerCost"]
 #: How `CostAware` turns the variance of a cell and its 8-neighbours into the reduction a
 #: sample there brings: ``"mean"`` over those of them with data (every cell on a level
 #: footing, at the grid's edge and beside a gap as inside), or ``"sum"`` over them, the
-#: old score, which counts a cell with fewer neighbours as worth less (up to 9/4 at a
-#: corner), kept to reproduce the runs made with it.
+#: old score, which counts a cell with fewer neighbours with data as worth less (4/9 of
+#: the same variance inside at a corner, 2/9 beside the crater's gaps), kept to reproduce
+#: the runs made with it.
 NEIGHBOURHOODS = ("mean", "sum")
 
 
@@ -174,10 +175,10 @@ class CostAware(VariancePerCost):
     8-neighbours (a sample informs its surroundings; a kernel-free stand-in for the
     reduction of the integrated variance that needs only the variance map; by default
     their mean, so a cell at the edge or beside a gap is not worth less for having fewer
-    neighbours: `neighbourhood_variance`), expected over the leg's outcome: a leg that fails (`strategies.costs.FailureModel`, learned
-    from the legs so far) brings nothing new and costs the time a failure takes. The
-    score is that expected reduction over the expected cost (energy in J; metres in grid
-    mode) raised to ``cost_weight``.
+    neighbours: `neighbourhood_variance`), expected over the leg's outcome: a leg that
+    fails (`strategies.costs.FailureModel`, learned from the legs so far) brings nothing
+    new and costs the time a failure takes. The score is that expected reduction over the
+    expected cost (energy in J; metres in grid mode) raised to ``cost_weight``.
 
     A leg is refused when its predicted chance of failing exceeds ``risk_limit``, its
     predicted steady slip (`strategies.costs.LegCostModel`) exceeds ``slip_limit``, it ends

@@ -230,7 +230,10 @@ class Lawnmower(_PathStrategy):
         if not 0.0 <= fraction < 1.0:  # NaN fails this too
             raise wrong
         if max_samples is not None and (
-            isinstance(max_samples, bool) or int(max_samples) != max_samples or max_samples < 1
+            not isinstance(max_samples, (int, float, np.integer, np.floating))
+            or isinstance(max_samples, bool)
+            or not float(max_samples).is_integer()
+            or max_samples < 1
         ):
             raise StrategyError(f"max_samples must be a whole number >= 1 or None, got {max_samples!r}")
         self.reserve_fraction = fraction
@@ -265,11 +268,11 @@ class Lawnmower(_PathStrategy):
         distance_cap = None if budget.distance_m is None else keep * budget.distance_m
         pricing = _PatternPricing(observation)
 
-        def pattern(rows: int, cols: int) -> LawnmowerPlan:
+        def pattern(rows: int, cols: int, *, exact: bool = False) -> LawnmowerPlan:
             row_set = evenly_spaced(first_row, last_row, rows)
             col_set = evenly_spaced(first_col, last_col, cols)
             cells, distance_m, energy_j = pricing.cheapest_walk(
-                row_set, col_set, by_energy=energy_cap is not None
+                row_set, col_set, by_energy=energy_cap is not None, cap_j=None if exact else energy_cap
             )
             fits = (
                 (energy_cap is None or (energy_j is not None and energy_j <= energy_cap))
@@ -310,7 +313,7 @@ class Lawnmower(_PathStrategy):
             fitting = [plan for plan in (pattern(*count) for count in group) if plan.fits]
             if fitting:
                 return min(fitting, key=lambda plan: (plan.energy_j or 0.0, plan.distance_m, len(plan.cells)))
-        return pattern(fewest_rows, fewest_cols)
+        return pattern(fewest_rows, fewest_cols, exact=True)
 
 
 def _mean_spacing(indices: tuple[int, ...]) -> float:
@@ -329,6 +332,9 @@ class _PatternPricing:
         prior = observation.cost_prior
         self.costs = None if prior is None else LegCostModel(prior)
         self.per_sample_j = 0.0 if prior is None else prior.per_sample_j
+        # No leg costs less than its overhead and its length at the table's cheapest grade.
+        self._least_leg_j = 0.0 if prior is None else prior.per_leg_j
+        self._least_per_m_j = 0.0 if prior is None else float(np.min(prior.energy_per_m_j))
         self._leg_j: dict[tuple[int, int], float] = {}
 
     def _xy(self, cell: int) -> np.ndarray:
@@ -344,32 +350,38 @@ class _PatternPricing:
             self._leg_j[key] = self.costs.prior_energy_j(float(np.linalg.norm(b - a)), grade)
         return self._leg_j[key]
 
-    def price(self, cells: list[int]) -> tuple[float, float | None]:
+    def price(self, cells: list[int], *, cap_j: float | None = None) -> tuple[float, float | None]:
         """The distance (m) and energy (J; None without a prior) of sampling ``cells`` in
-        order from the start."""
+        order from the start. ``cap_j``: where even the least the legs could cost exceeds
+        it, that bound is given instead of the energy (saves pricing every leg of
+        patterns that cannot fit)."""
         if not cells:
             return 0.0, 0.0 if self.costs is not None else None
         xy = np.vstack([self.start_xy_m, self.grid.xy_m[cells]])
         distance_m = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
         if self.costs is None:
             return distance_m, None
+        least_j = (self._least_leg_j + self.per_sample_j) * len(cells) + self._least_per_m_j * distance_m
+        if cap_j is not None and least_j > cap_j:
+            return distance_m, least_j
         ends = [-1, *cells]
         energy_j = sum(self._leg_energy_j(a, b) for a, b in itertools.pairwise(ends))
         return distance_m, energy_j + self.per_sample_j * len(cells)
 
     def cheapest_walk(
-        self, rows: tuple[int, ...], cols: tuple[int, ...], *, by_energy: bool
+        self, rows: tuple[int, ...], cols: tuple[int, ...], *, by_energy: bool, cap_j: float | None = None
     ) -> tuple[tuple[int, ...], float, float | None]:
         """The snake over the sub-lattice ``rows`` x ``cols`` (lattice indices), started
         from whichever of its four corners makes it cheapest (by energy, else distance):
-        its cells with data, in order, and their distance (m) and energy (J or None)."""
+        its cells with data, in order, and their distance (m) and energy (J or None; with
+        ``cap_j``, a lower bound above it where the walk cannot fit it: see `price`)."""
         walk = snake_path(len(rows), len(cols))
         best: tuple[tuple[int, ...], float, float | None] | None = None
         for mirrored, reverse in itertools.product((False, True), repeat=2):
             order = walk[::-1] if reverse else walk
             lattice = [(rows[i], cols[len(cols) - 1 - j] if mirrored else cols[j]) for i, j in order]
             cells = [self.lookup[point] for point in lattice if point in self.lookup]
-            distance_m, energy_j = self.price(cells)
+            distance_m, energy_j = self.price(cells, cap_j=cap_j)
             if best is None or (energy_j if by_energy else distance_m) < (best[2] if by_energy else best[1]):
                 best = (tuple(cells), distance_m, energy_j)
         assert best is not None

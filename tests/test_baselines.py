@@ -245,6 +245,8 @@ def test_lawnmower_run_stays_in_a_distance_budget_and_covers_the_grid(small_para
         ({"reserve_fraction": "some"}, "reserve_fraction"),
         ({"max_samples": 0}, "max_samples must be a whole number >= 1 or None, got 0"),
         ({"max_samples": 2.5}, "max_samples"),
+        ({"max_samples": "many"}, "max_samples"),
+        ({"max_samples": math.inf}, "max_samples"),
         ({"stride": 0}, "stride"),
     ],
 )
