@@ -9,6 +9,7 @@ from strategies.base import Grid, Observation, Strategy, StrategyError
 
 #: Built-in strategy plugins: name -> ("module:attribute", one line for `rover-sim list`, how
 #: tables and figures show it: {"label": a template over its options, "labels": their order}).
+#: Tables list them in this order; new ones go last, so that older tables keep theirs.
 BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
     "snake": (
         "strategies.science_blind:Snake",
@@ -19,12 +20,6 @@ BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
         "strategies.science_blind:Spiral",
         "science-blind spiral from the centre outwards, every d_sample-th cell (option: stride)",
         {"label": "SB spiral"},
-    ),
-    "lawnmower": (
-        "strategies.science_blind:Lawnmower",
-        "science-blind boustrophedon whose row and sample spacing fit the budget "
-        "(options: stride, reserve_fraction, max_samples)",
-        {"label": "lawnmower"},
     ),
     "active": (
         "strategies.active:ActiveLearner",
@@ -39,8 +34,14 @@ BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
     "cost_aware": (
         "strategies.cost_aware:CostAware",
         "uncertainty reduction per predicted joule, risky legs refused "
-        "(options: horizon, cost_weight, risk_limit, slip_limit, max_slope_deg)",
+        "(options: horizon, cost_weight, risk_limit, slip_limit, max_slope_deg, risk_model, neighbourhood)",
         {"label": "cost-aware"},
+    ),
+    "lawnmower": (
+        "strategies.science_blind:Lawnmower",
+        "science-blind boustrophedon whose row and sample spacing fit the budget "
+        "(options: stride, reserve_fraction, max_samples)",
+        {"label": "SB lawnmower"},
     ),
 }
 
