@@ -367,7 +367,7 @@ def build_parts(
     strategy = (
         make_strategy(
             config.strategy,
-            offered={"stride": terrain.science_blind_stride},
+            offered={"stride": terrain.science_blind_stride, "max_samples": samples},
             **config.resolved_strategy_options,
         )
         if with_strategy
