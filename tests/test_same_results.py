@@ -60,6 +60,19 @@ CASES: dict[str, list[str]] = {
         "--terrain", "parabola", "--model", "gp", "--strategy", f"{PLUGIN}:MostUncertainNeighbour",
         "--samples", "13", "--seed", "5", "--soil", "lunar-regolith",
     ],
+    # Budget runs (issue 26), energy and budget keys included: the README's cost-aware run on
+    # a 12 kJ battery, and the paper's learner on a soil drawn from regolith's published
+    # ranges, paying two minutes for each stuck leg, until its battery is spent. Recorded
+    # when the fair budget stage was built (MuJoCo 4.2.0).
+    "physics-gp-cost-aware-budget": [
+        "--terrain", "parabola", "--model", "gp", "--strategy", "cost_aware", "--soil", "lunar-regolith",
+        "--budget-energy", "12000", "--samples", "60", "--seed", "2",
+    ],
+    "physics-gp-active-budget-drawn-soil": [
+        "--terrain", "parabola", "--model", "gp", "--strategy", "active", "--horizon", "local",
+        "--soil", "lunar-regolith", "--soil-variation", "--budget-energy", "12000", "--stuck-cost-s", "120",
+        "--samples", "60", "--seed", "1",
+    ],
 }  # fmt: skip
 
 #: Keys that measure the machine, not the run (the numerical mode is held to its promise by
