@@ -127,6 +127,18 @@ ADDED_SINCE_RECORD = {
     "driving_advance_m",
     "braking_distance_m",
     "braking_advance_m",
+    # the error on a common footing (issue 26): over the whole budget, on rough and smooth
+    # ground apart, and the names of their null reasons
+    "rms_over_budget",
+    "rms_by_roughness",
+    "prior_rms",
+    "mean_rms",
+    "rms_at_25_percent",
+    "rms_at_50_percent",
+    "rms_at_75_percent",
+    "rms_at_100_percent",
+    "rough_rms",
+    "smooth_rms",
 }
 
 

@@ -23,6 +23,13 @@ __all__ = [
     "NULL_REASONS_KEY",
     "area_under",
     "budget_metrics",
+    "BUDGET_FRACTIONS_PERCENT",
+    "ROUGH_SLOPE_DEG",
+    "prior_rms",
+    "rms_over_budget",
+    "spent_against_budget",
+    "rms_by_roughness",
+    "common_error_metrics",
 ]
 
 #: The metrics.json key that says why each null metric could not be computed (present only
@@ -286,3 +293,239 @@ def slip_null_reasons(run: Mapping[str, float | None], legs: Sequence[LegReport 
                 if getattr(leg, key) is None:
                     reasons[f"samples[{i}].leg.{key}"] = reason
     return reasons
+
+
+#: The shares of the budget at which metrics.json gives the RMS error in force, percent.
+BUDGET_FRACTIONS_PERCENT = (25, 50, 75, 100)
+
+#: A planning cell is "rough" when the steep tenth of the TRUE ground within it (the 90th
+#: percentile of the elevation raster's pixel slopes in the cell's square) is steeper than
+#: this, degrees. 15 degrees is the slope that VIPER's traverse planning treats as its
+#: nominal limit on regolith (MGRU3 is VIPER's mobility test unit): beyond it a wheeled
+#: rover's slip on loose regolith climbs steeply, legs fail and the samples there are
+#: costly, which is where a learner that avoids risk may leave its error. One fixed
+#: threshold, for every strategy and every run, so that the split is a measure of the ground.
+ROUGH_SLOPE_DEG = 15.0
+
+
+def prior_rms(truth: np.ndarray) -> float | None:
+    """The prior error: the RMS error of the best prediction a learner can make with no
+    fitted model, field units; None when the field has no finite value.
+
+    That prediction is one constant, and no constant does better than the field's own
+    mean, whose RMS error is the field's spread (its standard deviation over the planning
+    cells, ``sqrt(mean((truth - mean(truth))^2))``). It is the same for every strategy,
+    start and seed on a terrain (the mean of the samples taken so far would differ between
+    them, and would charge a run for its luck before it has fitted anything), and it is the
+    bar that a fitted model has to beat to have learned anything.
+
+    Args:
+        truth: (m,) the true field at the planning cells (NaN: unknown, left out).
+    """
+    values = np.asarray(truth, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    if not values.size:
+        return None
+    return float(np.sqrt(np.mean((values - values.mean()) ** 2)))
+
+
+def _rms_step(spent: np.ndarray, rms: Sequence[float | None], prior: float) -> tuple[np.ndarray, np.ndarray]:
+    """The RMS error as a step function of what was spent: (k,) breakpoints and (k,) errors,
+    the error ``errors[j]`` in force from ``breakpoints[j]`` until the next breakpoint; the
+    prior error from 0 until the first fit. A None after a fit (no new fit) keeps the error
+    in force."""
+    points, errors = [0.0], [prior]
+    for x, error in zip(spent, rms, strict=True):
+        if error is None or not math.isfinite(error):
+            continue
+        points.append(float(x))
+        errors.append(float(error))
+    return np.asarray(points), np.asarray(errors)
+
+
+def rms_over_budget(
+    spent: Sequence[float],
+    rms: Sequence[float | None],
+    *,
+    budget: float,
+    prior: float,
+    fractions_percent: Sequence[float] = BUDGET_FRACTIONS_PERCENT,
+) -> dict[str, Any]:
+    """The RMS error over the whole budget, on one footing for every run.
+
+    The error is a step function of what the run had spent (battery energy, time, distance
+    or samples): ``prior`` from 0 until the first fit, then each sample's error from the
+    moment that sample (and its fit) was paid for until the next one, and the final error
+    held from the run's end to the budget's, so a run that stops early is charged its final
+    error for what it left unspent. Spending past the budget is not counted.
+
+    Args:
+        spent: (n,) cumulative spend after each sample, increasing, in the budget's unit.
+        rms: (n,) RMS error after each sample (None before the first fit), field units.
+        budget: the budget, > 0, in the unit of ``spent``.
+        prior: the error before the first fit (`prior_rms`), field units.
+        fractions_percent: shares of the budget at which to read the error in force.
+
+    Returns:
+        ``mean_rms``: the area under the step function over [0, budget], divided by the
+        budget (a mean RMS over the budget, field units); ``rms_at_P_percent`` for each P of
+        ``fractions_percent``: the error in force when P % of the budget had been spent
+        (field units).
+    """
+    if not (math.isfinite(budget) and budget > 0):
+        raise ValueError(f"the budget must be a finite number > 0, got {budget!r}")
+    points, errors = _rms_step(np.asarray(spent, dtype=np.float64), rms, prior)
+    ends = np.append(points[1:], budget)
+    widths = np.clip(np.minimum(ends, budget) - np.minimum(points, budget), 0.0, None)
+    out: dict[str, Any] = {"mean_rms": float(np.sum(widths * errors) / budget)}
+    for percent in fractions_percent:
+        at = budget * percent / 100.0
+        # The last step that had begun by then (the final error once the run has ended).
+        index = int(np.searchsorted(points, at * (1 + 1e-12), side="right")) - 1
+        out[f"rms_at_{percent:g}_percent"] = float(errors[max(index, 0)])
+    return out
+
+
+#: What a run's RMS error is integrated over, in order of precedence: (budget key, spend
+#: key). Runs with no budget at all are measured over their sample count.
+SPENT_AXES = (("energy_j", "energy_j"), ("time_s", "time_s"), ("distance_m", "distance_m"))
+
+
+def spent_against_budget(
+    *,
+    budget: Mapping[str, float | None],
+    sample_budget: int,
+    total_j: Sequence[float] | None,
+    total_s: Sequence[float] | None,
+    driven_m: Sequence[float],
+    samples: int,
+) -> tuple[str, float, list[float]] | str:
+    """The axis a run's error is measured against, the budget on it and what it spent.
+
+    The first budget the run had of energy (J), time (s) and distance (m), in that order;
+    without any, the sample count. Energy and time need the battery's books (physics mode
+    with a power model): without them the axis cannot be built.
+
+    Args:
+        budget: the run's budgets (`rover_sim.episode.budget.Budget.as_dict`'s keys).
+        sample_budget: the samples the run was allowed.
+        total_j, total_s: (n,) cumulative battery energy and mission time, or None.
+        driven_m: (n,) cumulative distance driven.
+        samples: n, the samples the run took.
+
+    Returns:
+        (axis, budget, (n,) spend) with axis one of "energy_j", "time_s", "distance_m",
+        "samples"; or, when the axis cannot be built, the reason.
+    """
+    series = {"energy_j": total_j, "time_s": total_s, "distance_m": driven_m}
+    for key, _ in SPENT_AXES:
+        limit = budget.get(key)
+        if limit is None:
+            continue
+        spent = series[key]
+        if spent is None:
+            return f"the run had a {key} budget but no battery books to measure its spend against"
+        if len(spent) != samples:
+            return f"the run's {key} spend has {len(spent)} entries for its {samples} samples"
+        return key, float(limit), [float(x) for x in spent]
+    return "samples", float(sample_budget), [float(i + 1) for i in range(samples)]
+
+
+def rms_by_roughness(
+    prediction: np.ndarray | None,
+    truth: np.ndarray,
+    rough_slope_deg: np.ndarray,
+    *,
+    threshold_deg: float = ROUGH_SLOPE_DEG,
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """The final RMS error on the rough cells and on the smooth cells apart.
+
+    A cell is rough when ``rough_slope_deg`` (the steep tenth of the TRUE ground within it)
+    is above ``threshold_deg``, smooth when at or below it; cells whose roughness, truth or
+    prediction is unknown (NaN) are in neither.
+
+    Args:
+        prediction: (m,) the final predicted mean on the planning cells, or None (no fit).
+        truth: (m,) the true field there.
+        rough_slope_deg: (m,) each cell's roughness, degrees.
+        threshold_deg: the roughness above which a cell is rough, degrees.
+
+    Returns:
+        (record, reasons): ``threshold_deg``, ``rough_cells``, ``smooth_cells`` (counts),
+        ``rough_rms`` and ``smooth_rms`` (field units; None when the set is empty or the
+        run never fitted), and the reasons of those that are None, by key.
+    """
+    truth = np.asarray(truth, dtype=np.float64)
+    slope = np.asarray(rough_slope_deg, dtype=np.float64)
+    known = np.isfinite(slope) & np.isfinite(truth)
+    if prediction is not None:
+        prediction = np.asarray(prediction, dtype=np.float64)
+        known &= np.isfinite(prediction)
+    rough, smooth = known & (slope > threshold_deg), known & (slope <= threshold_deg)
+    out: dict[str, Any] = {
+        "threshold_deg": float(threshold_deg),
+        "rough_cells": int(rough.sum()),
+        "smooth_cells": int(smooth.sum()),
+    }
+    reasons: dict[str, str] = {}
+    for name, cells, words in (
+        ("rough_rms", rough, f"steeper than {threshold_deg:g} deg"),
+        ("smooth_rms", smooth, f"at most {threshold_deg:g} deg steep"),
+    ):
+        if prediction is None:
+            out[name], reasons[name] = None, "the run never fitted its model: no prediction to score"
+        elif not cells.any():
+            out[name] = None
+            reasons[name] = (
+                f"no planning cell whose true ground (the 90th percentile of its pixel slopes) is {words}"
+            )
+        else:
+            out[name] = rms_error(prediction[cells], truth[cells])
+    return out, reasons
+
+
+def common_error_metrics(
+    *,
+    rms: Sequence[float | None],
+    truth: np.ndarray,
+    budget: Mapping[str, float | None],
+    sample_budget: int,
+    total_j: Sequence[float] | None,
+    total_s: Sequence[float] | None,
+    driven_m: Sequence[float],
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """metrics.json's ``rms_over_budget``: the run's error over the budget it had
+    (`spent_against_budget`, `rms_over_budget`, the prior error of `prior_rms`), and the
+    reasons (dotted keys) of the values that are null.
+
+    Args:
+        rms: (n,) RMS error after each sample (None before the first fit), field units.
+        truth: (m,) the true field at the planning cells.
+        budget: the run's budgets (``energy_j``, ``time_s``, ``distance_m``; None: none).
+        sample_budget: the samples the run was allowed.
+        total_j, total_s: (n,) cumulative battery energy (J) and mission time (s), or None
+            without the battery's books.
+        driven_m: (n,) cumulative distance driven, m.
+    """
+    keys = ["mean_rms", *(f"rms_at_{p:g}_percent" for p in BUDGET_FRACTIONS_PERCENT)]
+    record: dict[str, Any] = {"spent": None, "budget": None, "prior_rms": prior_rms(truth)}
+    reasons: dict[str, str] = {}
+    axis = spent_against_budget(
+        budget=budget, sample_budget=sample_budget, total_j=total_j, total_s=total_s,
+        driven_m=driven_m, samples=len(rms),
+    )  # fmt: skip
+    why = None
+    if isinstance(axis, str):
+        why = axis
+    else:
+        record["spent"], record["budget"] = axis[0], axis[1]
+        if record["prior_rms"] is None:
+            why = "the field has no known value on the planning grid: no prior error to start from"
+    if why is not None:
+        record.update(dict.fromkeys(keys))
+        reasons.update({f"rms_over_budget.{key}": why for key in keys})
+        if record["prior_rms"] is None:
+            reasons["rms_over_budget.prior_rms"] = "the field has no known value on the planning grid"
+        return record, reasons
+    record.update(rms_over_budget(axis[2], rms, budget=axis[1], prior=record["prior_rms"]))
+    return record, reasons

@@ -19,9 +19,12 @@ folder (``DIR/trials/*``) or a comparison folder (``DIR/*``) and writes, into
   paid for by E);
 - ``fig15_final_rms_vs_energy.png`` (physics): each trial's final RMS error against the
   energy it spent, one point per trial;
-- ``paired.md``: every pair of strategies run with the same model on the same seeds,
-  compared seed by seed on final RMS error, battery energy and failed legs: the mean
-  difference and an exact two-sided sign-flip (permutation) test of it;
+- ``paired.md``: the campaign's primary comparisons (its ``[[primary]]`` entries), with
+  raw and Holm-adjusted p-values, then every pair of strategies run with the same model in
+  the same terrain group as exploratory tests, trials paired by terrain realisation and
+  start seed, on final RMS error, mean RMS over the budget, battery energy and failed
+  legs: the mean difference and an exact two-sided sign-flip (permutation) test of it, or
+  "descriptive" where the pairs are too few for p < 0.05 (`rover_sim.records.paired`);
 - ``summary.md`` and ``summary.csv``: mean, standard deviation and count of every metric
   per environment × strategy × model; ``trials.csv``: one row per trial.
 
@@ -44,8 +47,10 @@ import numpy as np
 
 from rover_sim.errors import UserError
 from rover_sim.files import atomic_path, write_text_atomic
+from rover_sim.records import paired
 from rover_sim.records.figures import new_figure, save_figure
 from rover_sim.records.metrics_file import MetricsDocument
+from rover_sim.records.paired import sign_flip_p
 from rover_sim.records.tables import (
     environment_label,
     finite_values,
@@ -86,7 +91,10 @@ SUMMARY_METRICS = (
     ("grid_distance", "distance_units"), ("physical_distance", "physical_units"),
     ("waypoints_reached", "reached"), ("energy_j", "energy_j"), ("battery_energy_kj", "battery_kj"),
     ("mission_time_h", "mission_h"), ("energy_to_convergence_kj", "conv_energy_kj"),
-    ("rms_energy_area", "rms_energy_auc"), ("failed_legs_per_km", "failed_per_km"),
+    ("mean_rms_over_budget", "rms_budget_mean"), ("rms_at_25_percent", "rms_at_25_percent"),
+    ("rms_at_50_percent", "rms_at_50_percent"), ("rms_at_75_percent", "rms_at_75_percent"),
+    ("rms_at_100_percent", "rms_at_100_percent"), ("rough_rms", "rough_rms"), ("smooth_rms", "smooth_rms"),
+    ("failed_legs_per_km", "failed_per_km"),
 )  # fmt: skip
 
 
@@ -338,67 +346,217 @@ def _energy_figures(documents: list[dict[str, Any]], environment: Callable[[dict
     return written
 
 
-def sign_flip_p(differences: Sequence[float]) -> float:
-    """Exact two-sided p-value of a paired sign-flip (permutation) test that the mean of
-    ``differences`` is zero: the share of the 2^n sign patterns whose mean is at least as
-    far from zero (Fisher's randomisation test; n up to 20, else 100,000 random patterns
-    from a fixed seed)."""
-    values = np.asarray([d for d in differences if d is not None and math.isfinite(d)], dtype=np.float64)
-    n = len(values)
-    if n == 0:
-        return math.nan
-    observed = abs(values.mean())
-    if n <= 20:
-        patterns = ((np.arange(2**n)[:, None] >> np.arange(n)) & 1) * 2 - 1
-    else:
-        patterns = np.random.default_rng(0).choice([-1, 1], size=(100_000, n))
-    means = np.abs((patterns * values).mean(axis=1))
-    return float(np.mean(means >= observed - 1e-12))
-
-
-#: What paired.md compares: (column, how to read it from a trial).
-PAIRED_METRICS: tuple[tuple[str, Callable[[dict[str, Any]], float | None]], ...] = (
-    ("final RMS", lambda d: ([e for e in d["rms"] if e is not None] or [None])[-1]),
-    ("battery kJ", lambda d: d["battery_energy_j"] / 1000 if "battery_energy_j" in d else None),
-    ("failed legs", lambda d: sum(d["failed_legs"].values()) if "failed_legs" in d else None),
+#: What paired.md compares (`rover_sim.records.paired.PAIRED_METRICS`): (column, reader).
+PAIRED_METRICS: tuple[tuple[str, Callable[[dict[str, Any]], float | None]], ...] = tuple(
+    (metric.title, metric.read) for metric in paired.PAIRED_METRICS
 )
 
 
+def _manifest(folder: Path) -> dict[str, Any]:
+    """``folder/campaign.json``'s contents, or an empty manifest without one (a comparison's
+    folder of an older release, a folder of runs)."""
+    try:
+        manifest = json.loads((folder / "campaign.json").read_text())
+        return manifest if isinstance(manifest, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _trial_labels(folder: Path, key: str) -> dict[str, str]:
+    """{trial id: its ``key`` label} from the manifest: "group" (its terrain group, else its
+    environment label) or "strategy" (the campaign file's strategy label)."""
+    entries = _manifest(folder).get("trials", [])
+    try:
+        return {e["id"]: e.get(key) or e["environment"] if key == "group" else e[key] for e in entries}
+    except (KeyError, TypeError, AttributeError):
+        return {}
+
+
+def _primaries(folder: Path) -> list[paired.PrimaryComparison]:
+    """The primary comparisons the campaign named (its manifest's ``primary``)."""
+    try:
+        return [paired.PrimaryComparison.from_dict(e) for e in _manifest(folder).get("primary", [])]
+    except (KeyError, TypeError, AttributeError):
+        return []
+
+
+def _pairs(a_trials: list[dict[str, Any]], b_trials: list[dict[str, Any]],
+           environment: Callable[[dict[str, Any]], str]) -> list[tuple[dict[str, Any], dict[str, Any]]]:  # fmt: skip
+    """A's and B's trials matched by terrain realisation (the environment) and start seed."""
+    by_key = {(environment(d), d["seed"]): d for d in b_trials}
+    return [
+        (d, by_key[(environment(d), d["seed"])]) for d in a_trials if (environment(d), d["seed"]) in by_key
+    ]
+
+
+def _differences(pairs: list[tuple[dict[str, Any], dict[str, Any]]],
+                 read: Callable[[dict[str, Any]], float | None]) -> tuple[list[float], list[float], list[float]]:  # fmt: skip
+    """(A − B per pair, A's values, B's values) over the pairs where both are known and finite."""
+    diffs, a_values, b_values = [], [], []
+    for x, y in pairs:
+        a, b = read(x), read(y)
+        if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)):
+            continue
+        diffs.append(a - b)
+        a_values.append(a)
+        b_values.append(b)
+    return diffs, a_values, b_values
+
+
+def _descriptive(differences: Sequence[float]) -> str | None:
+    """Why these pairs cannot be tested at `paired.ALPHA` (their smallest attainable p), or None."""
+    smallest = paired.smallest_sign_flip_p(differences)
+    if smallest < paired.ALPHA:
+        return None
+    tied = sum(d == 0.0 for d in differences)
+    ties = f", {tied} of them tied" if tied else ""
+    return f"descriptive ({len(differences)} pairs{ties}: smallest attainable p = {smallest:.3g})"
+
+
+def _inference_groups(documents: list[dict[str, Any]], group: Callable[[dict[str, Any]], str],
+                      order: Sequence[str], label: Callable[[dict[str, Any]], str] = strategy_label,
+                      ) -> dict[str, dict[tuple[str, str], list[dict[str, Any]]]]:  # fmt: skip
+    """{terrain group: {(strategy label, model): trials}}, groups in ``order``."""
+    found: dict[str, dict[tuple[str, str], list[dict[str, Any]]]] = {}
+    for name in _ordered([group(d) for d in documents], order):
+        found[name] = {}
+    for document in documents:
+        found[group(document)].setdefault((label(document), document["model"]), []).append(document)
+    return found
+
+
+def _primary_section(documents: list[dict[str, Any]], primaries: list[paired.PrimaryComparison],
+                     groups: dict[str, dict[tuple[str, str], list[dict[str, Any]]]],
+                     environment: Callable[[dict[str, Any]], str]) -> list[str]:  # fmt: skip
+    """paired.md's primary comparisons, Holm-corrected over the family they form."""
+    metrics = {m.key: m for m in paired.PAIRED_METRICS}
+    models_run = _ordered([d["model"] for d in documents], plugin_order("model"))
+    hypotheses = []  # (comparison, group, model, differences, A's values, B's values, realisations)
+    for comparison in primaries:
+        for name in comparison.terrains or tuple(groups):
+            for model in comparison.models or tuple(models_run):
+                trials = groups.get(name, {})
+                pairs = _pairs(trials.get((comparison.a, model), []), trials.get((comparison.b, model), []),
+                               environment)  # fmt: skip
+                read = metrics[comparison.metric].read if comparison.metric in metrics else (lambda d: None)
+                diffs, a_values, b_values = _differences(pairs, read)
+                realisations = len({environment(x) for x, _ in pairs})
+                hypotheses.append((comparison, name, model, diffs, a_values, b_values, realisations))
+    raw = [paired.sign_flip_p(h[3]) if h[3] else math.nan for h in hypotheses]
+    adjusted = paired.holm_adjusted(raw)
+    lines = [
+        "## Primary comparisons (Holm-corrected)",
+        "",
+        f"The campaign names these comparisons as primary: {len(hypotheses)} "
+        + ("test" if len(hypotheses) == 1 else "tests")
+        + " (each comparison in each terrain group and model it covers) form one family, whose p-values Holm's step-down procedure "
+        f"adjusts (Holm 1979, Scand. J. Statist. 6, 65-70), holding the chance of any false positive among "
+        f"them at {paired.ALPHA:g}. A test that could not be run (no pairs) stays in the family with p = 1. "
+        "A test whose pairs cannot reach p < "
+        f"{paired.ALPHA:g} is descriptive: its p is not shown. A/B is the ratio of the means; a target is kept "
+        "when A's mean lies on the expected side (and within the target ratio) with a Holm-adjusted p below "
+        f"{paired.ALPHA:g}.",
+        "",
+        "| comparison | terrains | model | pairs (realisations) | mean A | mean B | A / B | A − B | p (raw) "
+        "| p (Holm) | expected | verdict |",
+        "|" + "---|" * 12,
+    ]
+    for (comparison, name, model, diffs, a_values, b_values, realisations), p, p_holm in zip(
+        hypotheses, raw, adjusted, strict=True
+    ):
+        expected = "—"
+        if comparison.direction is not None:
+            sign = "<" if comparison.direction == "less" else ">"
+            expected = f"A {sign} B" + (f", A / B {'≤' if sign == '<' else '≥'} {comparison.target_ratio:g}"
+                                        if comparison.target_ratio is not None else "")  # fmt: skip
+        if not diffs:
+            cells = ["0", "—", "—", "—", "—", "not run (no pairs)", f"{p_holm:.3g}", expected, "missed"]
+        else:
+            mean_a, mean_b = float(np.mean(a_values)), float(np.mean(b_values))
+            ratio = f"{mean_a / mean_b:.3g}" if mean_b != 0 else "—"
+            descriptive = _descriptive(diffs)
+            verdict = comparison.verdict(mean_a, mean_b, p_holm) if descriptive is None else "descriptive"
+            cells = [f"{len(diffs)} ({realisations})", f"{mean_a:.4g}", f"{mean_b:.4g}", ratio,
+                     f"{np.mean(diffs):+.3g}", descriptive or f"{p:.3g}",
+                     "—" if descriptive else f"{p_holm:.3g}", expected, verdict]  # fmt: skip
+        lines.append(f"| {comparison.name} | {name} | {model.upper()} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _paired_table(documents: list[dict[str, Any]], environment: Callable[[dict[str, Any]], str],
-                  order: Sequence[str]) -> str:  # fmt: skip
-    """paired.md: strategy A against B, same model and seeds, per environment."""
+                  order: Sequence[str], group: Callable[[dict[str, Any]], str] | None = None,
+                  primaries: Sequence[paired.PrimaryComparison] = (),
+                  label: Callable[[dict[str, Any]], str] = strategy_label) -> str:  # fmt: skip
+    """paired.md: the primary comparisons, Holm-corrected, then every pair of strategies
+    with the same model, per terrain group, as exploratory tests (see `rover_sim.records.paired`).
+
+    ``order``: the terrain groups' order; ``label``: the strategy labels the primary
+    comparisons name (the campaign file's).
+    """
+    group = group or environment
+    groups = _inference_groups(documents, group, order)
+    realisations = {name: sorted({environment(d) for trials in g.values() for d in trials})
+                    for name, g in groups.items()}  # fmt: skip
+    several = {name: found for name, found in realisations.items() if len(found) > 1}
+    scope = (
+        "The inference covers starts and terrains: "
+        + "; ".join(
+            f"{name} holds {len(found)} realisations ({', '.join(found)})" for name, found in several.items()
+        )
+        + ". Other terrain groups hold one realisation, and their inference covers starts only."
+        if several
+        else "Each terrain group holds one realisation, so the inference covers starts (seeds), not terrains."
+    )
     lines = [
         "# Paired comparisons",
         "",
-        "Every pair of strategies run with the same model on the same seeds, seed by seed: the mean of "
-        "A − B over the seeds both ran, and the exact two-sided sign-flip test's p-value (n seeds).",
+        "Trials are paired by terrain realisation and start seed: the same model on the same realisation of a "
+        "terrain from the same start. " + scope + " The test is the exact two-sided sign-flip (permutation) "
+        "test of the mean paired difference; with k pairs whose difference is not zero its smallest "
+        "attainable p is 2 / 2^k (0.25 for 3, 0.0625 for 5, 0.031 for 6).",
         "",
-        "| environment | model | A | B | seeds | "
+    ]
+    if primaries:
+        by_label = _inference_groups(documents, group, order, label)
+        lines += _primary_section(documents, list(primaries), by_label, environment)
+    lines += [
+        "## Exploratory comparisons (no correction)" if primaries else "## Exploratory comparisons",
+        "",
+        "Every pair of strategies run with the same model in the same terrain group: the mean of A − B over "
+        "the pairs both ran and the raw p of its test. These tests are exploratory: no correction for "
+        "multiplicity is claimed for them"
+        + (
+            ", the primary comparisons above included"
+            if primaries
+            else " (the campaign named no primary comparisons)"
+        )
+        + f'. A cell whose pairs cannot reach p < {paired.ALPHA:g} says "descriptive" instead of a p.',
+        "",
+        "| terrains | model | A | B | pairs | "
         + " | ".join(f"{name}: A − B | p" for name, _ in PAIRED_METRICS)
-        + " |",  # fmt: skip
+        + " |",
         "|" + "---|" * (5 + 2 * len(PAIRED_METRICS)),
     ]
-    for name, group in _groups(documents, environment, order).items():
-        strategies = _ordered([s for s, _ in group], label_order("strategy"))
-        models = _ordered([m for _, m in group], plugin_order("model"))
+    for name, found in groups.items():
+        strategies = _ordered([s for s, _ in found], label_order("strategy"))
+        models = _ordered([m for _, m in found], plugin_order("model"))
         for model in models:
             for i, a in enumerate(strategies):
                 for b in strategies[i + 1 :]:
-                    if (a, model) not in group or (b, model) not in group:
+                    if (a, model) not in found or (b, model) not in found:
                         continue
-                    by_seed = {d["seed"]: d for d in group[(b, model)]}
-                    pairs = [(d, by_seed[d["seed"]]) for d in group[(a, model)] if d["seed"] in by_seed]
+                    pairs = _pairs(found[(a, model)], found[(b, model)], environment)
                     if not pairs:
                         continue
                     cells = []
                     for _, read in PAIRED_METRICS:
-                        differences = [
-                            read(x) - read(y) for x, y in pairs if read(x) is not None and read(y) is not None
-                        ]
+                        differences, _, _ = _differences(pairs, read)
                         if not differences:
                             cells += ["—", "—"]
                             continue
-                        cells += [f"{np.mean(differences):+.3g}", f"{sign_flip_p(differences):.3g}"]
+                        descriptive = _descriptive(differences)
+                        p = descriptive or f"{paired.sign_flip_p(differences):.3g}"
+                        cells += [f"{np.mean(differences):+.3g}", p]
                     lines.append(
                         f"| {name} | {model.upper()} | {a} | {b} | {len(pairs)} | " + " | ".join(cells) + " |"
                     )
@@ -414,6 +572,17 @@ def _write_csv(path: Path, header: list[str], lines: list[list[Any]]) -> None:
 
 def _number(value: float | None) -> str:
     return "" if value is None or not math.isfinite(value) else f"{value:.6g}"
+
+
+def _budget_cells(run: MetricsDocument) -> list[str]:
+    """trials.csv's cells of the error over the budget and on rough and smooth ground."""
+    over, rough = run.rms_over_budget, run.rms_by_roughness
+    cells = ["", "", "", "", "", "", "", ""] if over is None else [
+        over.spent or "", _number(over.budget), _number(over.prior_rms), _number(over.mean_rms),
+        _number(over.rms_at_25_percent), _number(over.rms_at_50_percent), _number(over.rms_at_75_percent),
+        _number(over.rms_at_100_percent),
+    ]  # fmt: skip
+    return cells + (["", ""] if rough is None else [_number(rough.rough_rms), _number(rough.smooth_rms)])
 
 
 def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[str, Any]:
@@ -446,7 +615,9 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
                     "samples_to_convergence", "grid_distance_to_convergence_m", "physical_distance_to_convergence_m",
                     "min_location_error_m", "grid_distance_m", "physical_distance_m", "waypoints_reached",
                     "energy_j", "battery_energy_j", "mission_time_s", "energy_to_convergence_j", "rms_energy_area",
-                    "failed_legs_per_km", "ended_by", "wall_s"]  # fmt: skip
+                    "failed_legs_per_km", "ended_by", "wall_s", "budget_spent", "budget", "prior_rms",
+                    "mean_rms_over_budget", "rms_at_25_percent", "rms_at_50_percent", "rms_at_75_percent",
+                    "rms_at_100_percent", "rough_rms", "smooth_rms"]  # fmt: skip
     trial_lines = []
     for d in sorted(documents, key=lambda d: d["_trial"]):
         run = MetricsDocument.from_json(d)
@@ -466,7 +637,7 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
             _number(spent and spent.battery_energy_j), _number(spent and spent.mission_time_s),
             _number(convergence.spent and convergence.spent.energy_j), _number(spent and spent.rms_energy_auc),
             _number(spent and spent.failed_legs_per_km), run.ended_by,
-            _number(run.wall_seconds),
+            _number(run.wall_seconds), *_budget_cells(run),
         ])  # fmt: skip
     _write_csv(out / "trials.csv", trial_header, trial_lines)
     modes = sorted({d["mode"] for d in documents})
@@ -495,7 +666,16 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
         captions["fig09_training_time_per_sample.png"] += f" ({shown})"
         text += [f"- [{caption}]({name})" for name, caption in captions.items()] + [""]
     write_text_atomic(out / "summary.md", "\n".join(text))
-    write_text_atomic(out / "paired.md", _paired_table(documents, environment, order))
+    groups, labels = _trial_labels(folder, "group"), _trial_labels(folder, "strategy")
+
+    def group(document: dict[str, Any]) -> str:
+        return groups.get(document["_trial"]) or environment(document)
+
+    paired_md = _paired_table(
+        documents, environment, list(dict.fromkeys(group(d) for e in order for d in documents if environment(d) == e)),
+        group=group, primaries=_primaries(folder), label=lambda d: labels.get(d["_trial"]) or strategy_label(d),
+    )  # fmt: skip
+    write_text_atomic(out / "paired.md", paired_md)
     written["paired_md"] = out / "paired.md"
     written["summary_md"] = out / "summary.md"
     written["summary_csv"] = out / "summary.csv"

@@ -216,6 +216,53 @@ class SpentMetrics:
 
 
 @dataclass(frozen=True, kw_only=True)
+class BudgetErrorRecord:
+    """The RMS error over the whole budget, the same footing for every run
+    (`rover_sim.episode.metrics.common_error_metrics`): the prior error before the first
+    fit, each fit's error until the next, the final error held to the budget's end.
+
+    Attributes:
+        spent: what the budget counts: battery energy (J), mission time (s), distance
+            driven (m), or, with no budget, samples; None when it cannot be measured.
+        budget: the budget, in the unit of ``spent``.
+        prior_rms: the error before the first fit: the field's spread (its standard
+            deviation over the planning cells), field units.
+        mean_rms: the area under the error over [0, budget] divided by the budget, field units.
+        rms_at_25_percent ... rms_at_100_percent: the error in force when that share of the
+            budget had been spent, field units.
+    """
+
+    spent: Literal["energy_j", "time_s", "distance_m", "samples"] | None
+    budget: float | None
+    prior_rms: float | None
+    mean_rms: float | None
+    rms_at_25_percent: float | None
+    rms_at_50_percent: float | None
+    rms_at_75_percent: float | None
+    rms_at_100_percent: float | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class RoughnessErrorRecord:
+    """The final RMS error on rough and on smooth planning cells apart, rough judged on the
+    true ground (`rover_sim.episode.metrics.rms_by_roughness`).
+
+    Attributes:
+        threshold_deg: a cell is rough when the 90th percentile of the true ground's pixel
+            slopes within it is steeper than this, degrees.
+        rough_cells, smooth_cells: how many cells are rough and smooth (count).
+        rough_rms, smooth_rms: the final error over each set, field units; null with its
+            reason when the set is empty or the run never fitted.
+    """
+
+    threshold_deg: float
+    rough_cells: int
+    smooth_cells: int
+    rough_rms: float | None
+    smooth_rms: float | None
+
+
+@dataclass(frozen=True, kw_only=True)
 class MetricsDocument:
     """A run's ``metrics.json`` (`docs/metrics.md` says what each key means).
 
@@ -249,6 +296,10 @@ class MetricsDocument:
     grid_distance_3d_m: tuple[float | None, ...] = ()
     convergence: ConvergenceRecord = field(default_factory=ConvergenceRecord)
     min_location_error_m: float | None = None
+    # None in files from before these metrics (and in a report rebuilt from a log, for the
+    # roughness, which needs the terrain).
+    rms_over_budget: BudgetErrorRecord | None = None
+    rms_by_roughness: RoughnessErrorRecord | None = None
     rejected_waypoints: int = 0
     wall_seconds: float | None = None
     ended_by: EndedBy = "samples"

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from rover_sim.episode.metrics import BUDGET_FRACTIONS_PERCENT, ROUGH_SLOPE_DEG
 from rover_sim.records.metrics_file import MetricsDocument
 from rover_sim.registry import plugin_label, plugin_order
 
@@ -35,6 +36,12 @@ def mean_sd(values: Sequence[float | None], digits: int = 3) -> str:
     if not finite:
         return "—"
     return f"{np.mean(finite):.{digits}g} ± {np.std(finite):.{max(digits - 1, 1)}g}"
+
+
+def _mean(values: Sequence[float | None], digits: int = 3) -> str:
+    """The mean of the finite values, or a dash when there are none."""
+    finite = finite_values(values)
+    return f"{np.mean(finite):.{digits}g}" if finite else "—"
 
 
 def _mean_or_none(values: Sequence[float]) -> float | None:
@@ -102,6 +109,17 @@ def summarise(
             row["skid_percent"] = [_times(p.skid, 100) for p in physical]
             row["sinkage_mm"] = [_times(p.sinkage_mean_m, 1000) for p in physical]
             row["failed_legs"] = [p.failed_leg_count for p in physical]
+        over_budget = [d.rms_over_budget for d in group]
+        if all(o is not None for o in over_budget):
+            # The error on one footing: over the whole budget, the final error held to its end.
+            row["rms_budget_mean"] = [o.mean_rms for o in over_budget]
+            for percent in BUDGET_FRACTIONS_PERCENT:
+                key = f"rms_at_{percent:g}_percent"
+                row[key] = [getattr(o, key) for o in over_budget]
+        by_roughness = [d.rms_by_roughness for d in group]
+        if all(r is not None for r in by_roughness):
+            row["rough_rms"] = [r.rough_rms for r in by_roughness]
+            row["smooth_rms"] = [r.smooth_rms for r in by_roughness]
         spent = [d.spent for d in group]
         if all(s is not None for s in spent):
             # Exploring on a budget: what the battery paid, and the error against it.
@@ -156,12 +174,28 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
             ("sinkage (mm)", lambda r: mean_sd(r["sinkage_mm"])),
             ("failed legs (count)", lambda r: mean_sd(r["failed_legs"])),
         ]
+    over_budget = bool(rows) and all("rms_budget_mean" in r for r in rows)
+    if over_budget:
+        fractions = "/".join(f"{p:g}" for p in BUDGET_FRACTIONS_PERCENT)
+        columns += [
+            ("mean RMS over the budget (field units)", lambda r: mean_sd(r["rms_budget_mean"])),
+            (f"RMS at {fractions} % of the budget (field units)",
+             lambda r: " / ".join(_mean(r[f"rms_at_{p:g}_percent"]) for p in BUDGET_FRACTIONS_PERCENT)),
+        ]  # fmt: skip
+    if bool(rows) and all("rough_rms" in r for r in rows):
+        columns += [
+            (f"RMS rough > {ROUGH_SLOPE_DEG:g}° (field units)", lambda r: mean_sd(r["rough_rms"])),
+            (f"RMS smooth ≤ {ROUGH_SLOPE_DEG:g}° (field units)", lambda r: mean_sd(r["smooth_rms"])),
+        ]
     if bool(rows) and all("battery_kj" in r for r in rows):
         columns += [
             ("battery (kJ)", lambda r: mean_sd(r["battery_kj"])),
             ("mission (h)", lambda r: mean_sd(r["mission_h"])),
             ("to converge (kJ)", lambda r: mean_sd(r["conv_energy_kj"])),
-            ("RMS·J area (field units × J)", lambda r: mean_sd(r["rms_energy_auc"])),
+        ]
+        if not over_budget:  # runs from before the error over the budget: the older area
+            columns.append(("RMS·J area (field units × J)", lambda r: mean_sd(r["rms_energy_auc"])))
+        columns += [
             ("failed legs (per km)", lambda r: mean_sd(r["failed_per_km"])),
             ("ended by budget (trials)", lambda r: f"{r['ended_by_budget']}/{r['trials']}"),
         ]

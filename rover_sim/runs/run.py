@@ -16,17 +16,21 @@ import numpy as np
 
 from models import numerics
 from rover_sim.episode import Episode, EpisodeCallback, EpisodeResult, Fitter, Sample
+from rover_sim.episode.loop import _rough_slope_deg
 from rover_sim.episode.metrics import (
     SLIP_KEYS,
     budget_metrics,
+    common_error_metrics,
     null_non_finite,
     physical_metrics,
+    rms_by_roughness,
     slip_null_reasons,
 )
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_npz_atomic
 from rover_sim.records.metrics_file import (
     SCHEMA_VERSION,
+    BudgetErrorRecord,
     BudgetRecord,
     BudgetStop,
     ConvergenceRecord,
@@ -35,6 +39,7 @@ from rover_sim.records.metrics_file import (
     PhysicsConvergence,
     PhysicsMetrics,
     ProjectionRecord,
+    RoughnessErrorRecord,
     SampleCost,
     SampleRecord,
     SpentConvergence,
@@ -125,6 +130,22 @@ def metrics_record(
         convergence_index=index,
     )
     spent_convergence = spent.pop("convergence", None)
+    # The error on one footing for every run: over the whole budget, and on rough and smooth
+    # ground apart (rough judged on the true ground: a measure, never a strategy's input).
+    over_budget, over_budget_reasons = common_error_metrics(
+        rms=result.rms,
+        truth=terrain.truth,
+        budget=config.budget.as_dict(),
+        sample_budget=config.samples if config.samples is not None else terrain.default_samples,
+        total_j=spent.get("energy_terms_j", {}).get("total_j"),
+        total_s=spent.get("time_terms_s", {}).get("total_s"),
+        driven_m=spent["driven_distance_m"],
+    )
+    by_roughness, roughness_reasons = rms_by_roughness(
+        result.final_mean, terrain.truth, _rough_slope_deg(terrain)
+    )
+    reasons.update(over_budget_reasons)
+    reasons.update({f"rms_by_roughness.{key}": why for key, why in roughness_reasons.items()})
     physics_metrics = None
     if physical is not None:
         power = None if result.ledger is None else result.ledger.power
@@ -183,6 +204,8 @@ def metrics_record(
             spent=None if spent_convergence is None else SpentConvergence(**spent_convergence),
         ),
         min_location_error_m=result.min_location_error_m,
+        rms_over_budget=BudgetErrorRecord(**over_budget),
+        rms_by_roughness=RoughnessErrorRecord(**by_roughness),
         rejected_waypoints=sum(s.rejected_waypoint is not None for s in result.samples),
         wall_seconds=result.wall_seconds,
         ended_by=result.ended_by,

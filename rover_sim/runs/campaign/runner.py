@@ -5,7 +5,8 @@ Each trial runs in its own folder ``OUT/trials/<id>.partial`` and is renamed to
 trial. Re-running the same command skips finished trials, throws away partial ones (a
 trial killed mid-way) and runs them again. A trial that raises is recorded in
 ``OUT/trials/<id>.failed.json`` with its error, and the others go on. ``OUT/campaign.json``
-lists the trials with their environment and strategy labels, for `rover-sim report`.
+lists the trials with their environment (terrain realisation), terrain group and strategy
+labels, and the campaign's primary comparisons, for `rover-sim report`.
 
 Lockstep. Trials whose model can fit several networks at once (the BNN) run in groups of
 up to ``lockstep`` trials per worker, as threads whose fits are batched together
@@ -166,10 +167,22 @@ def write_manifest(trials: list[Trial], out: Path) -> None:
             entries = {e["id"]: e for e in json.loads(path.read_text())["trials"]}
         except (ValueError, KeyError, TypeError):
             entries = {}  # unreadable: rebuilt from this campaign's trials
+    earlier_primary: list[Any] = []
+    if path.exists():
+        with contextlib.suppress(ValueError, KeyError, TypeError, AttributeError, OSError):
+            earlier_primary = list(json.loads(path.read_text()).get("primary", []))
     for trial in trials:
-        entries[trial.id] = {"id": trial.id, "environment": trial.environment, "model": trial.config.model,
+        entries[trial.id] = {"id": trial.id, "environment": trial.environment,
+                             "group": trial.group or trial.environment, "model": trial.config.model,
                              "strategy": trial.strategy_label, "seed": trial.config.seed}  # fmt: skip
-    write_json_atomic(path, {"trials": list(entries.values())})
+    # The campaign's primary comparisons (every trial of a campaign carries them all); a run
+    # of trials that carry none (a comparison) keeps those an earlier campaign run wrote.
+    primary = list(dict.fromkeys(c for trial in trials for c in trial.primary))
+    document: dict[str, Any] = {"trials": list(entries.values())}
+    kept = [c.as_dict() for c in primary] or earlier_primary
+    if kept:
+        document["primary"] = kept
+    write_json_atomic(path, document)
 
 
 def campaign_table(trials: list[Trial], out: Path) -> str:

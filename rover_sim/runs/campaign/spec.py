@@ -19,12 +19,36 @@ A terrain entry can also be a table with its own label, noise and terrain option
 
     terrains = ["parabola", { name = "parabola", label = "parabola-noisy", noise_variance = 0.02 }]
 
+Several realisations of one terrain (a generator's ``seed`` option) are entries of one
+``group``: each is labelled apart (by default ``NAME-terrain-seedN``), and the report pairs
+trials by realisation and start seed and draws its inference over the group, so that it
+covers terrains as well as starts::
+
+    terrains = [
+        { name = "lunar-3km", group = "craters", options = { seed = 1, world_scale = 0.05 } },
+        { name = "lunar-3km", group = "craters", options = { seed = 2, world_scale = 0.05 } },
+    ]
+
+The comparisons the campaign is run to test are named as primary; the report corrects
+their p-values for multiplicity together (Holm) and marks every other test exploratory
+(`rover_sim.records.paired`)::
+
+    [[primary]]
+    a = "cost_aware"            # strategy labels
+    b = "active-local"
+    metric = "final_rms"        # a key of rover_sim.records.paired.PAIRED_METRICS
+    direction = "less"          # optional: A's mean expected below B's ("greater": above)
+    target_ratio = 0.85         # optional: mean(A) / mean(B) expected at most this
+    terrains = ["craters"]      # optional: terrain groups (default: every one)
+    models = ["gp"]             # optional (default: every model)
+
 `load_campaign` turns the file into `Trial` values, checking every name, option and count
 before anything runs; `select` keeps the ones ``--only`` asks for.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import tomllib
@@ -33,16 +57,20 @@ from pathlib import Path
 from typing import Any
 
 from rover_sim.errors import UserError
+from rover_sim.records.paired import PAIRED_METRICS, PrimaryComparison
 from rover_sim.runs.options import RunConfig, campaign_keys, campaign_value
 
 __all__ = ["FILTER_KEYS", "Trial", "load_campaign", "preflight", "select", "terrain_key"]
 
 #: Keys of the campaign file's own structure; its other keys are run options
 #: (`rover_sim.runs.options.campaign_keys`), shared by every trial.
-STRUCTURE_KEYS = {"name", "terrains", "models", "seeds", "strategies", "model_options", "terrain_options"}
+STRUCTURE_KEYS = {"name", "terrains", "models", "seeds", "strategies", "model_options", "terrain_options",
+                  "primary"}  # fmt: skip
 #: Keys of a ``[[strategies]]`` entry besides the run options it sets (``horizon``, ``stride``).
 STRATEGY_ENTRY_KEYS = {"name", "options", "label"}
-TERRAIN_KEYS = {"name", "label", "noise_variance", "options"}
+TERRAIN_KEYS = {"name", "label", "group", "noise_variance", "options"}
+#: Keys of a ``[[primary]]`` entry (`rover_sim.records.paired.PrimaryComparison`).
+PRIMARY_KEYS = {"a", "b", "metric", "direction", "target_ratio", "terrains", "models"}
 #: What ``--only KEY=V1,V2`` can select on.
 FILTER_KEYS = ("terrains", "models", "strategies", "seeds")
 
@@ -50,25 +78,35 @@ FILTER_KEYS = ("terrains", "models", "strategies", "seeds")
 @dataclass(frozen=True)
 class Trial:
     """One run of a campaign: an identifier, the run's configuration, and the labels that
-    name its place in the campaign (environment, model, strategy, seed)."""
+    name its place in the campaign (environment, model, strategy, seed).
+
+    Attributes:
+        environment: the terrain entry's label: one realisation of a terrain.
+        group: the terrain group the report's inference pools realisations over (the
+            entry's ``group``; its label without one).
+        primary: the comparisons the campaign names as primary (the same on every trial
+            of a campaign, so that any selection of its trials carries them).
+    """
 
     id: str
     config: RunConfig
     environment: str = ""
     strategy_label: str = ""
+    group: str = ""
+    primary: tuple[PrimaryComparison, ...] = ()
 
     def matches(self, selection: dict[str, set[str]]) -> bool:
         """Whether this trial is in ``selection`` (see `select`)."""
-        values = {"terrains": self.environment, "models": self.config.model,
-                  "strategies": self.strategy_label, "seeds": str(self.config.seed)}  # fmt: skip
-        return all(values[key] in wanted for key, wanted in selection.items())
+        values = {"terrains": {self.environment, self.group or self.environment}, "models": {self.config.model},
+                  "strategies": {self.strategy_label}, "seeds": {str(self.config.seed)}}  # fmt: skip
+        return all(values[key] & wanted for key, wanted in selection.items())
 
 
 def select(trials: list[Trial], only: list[str]) -> list[Trial]:
     """The trials that ``--only KEY=V1,V2`` filters keep (all of them when ``only`` is empty).
 
-    KEY is one of terrains (the entry's label), models, strategies (the entry's label) or
-    seeds; several filters all apply.
+    KEY is one of terrains (the entry's label or its group), models, strategies (the entry's
+    label) or seeds; several filters all apply.
     """
     selection: dict[str, set[str]] = {}
     for item in only:
@@ -98,10 +136,10 @@ def _list(document: dict[str, Any], key: str, kind: type | tuple[type, ...], pat
 
 def _terrain_entry(
     entry: str | dict[str, Any], path: Path
-) -> tuple[str, str, dict[str, Any], dict[str, Any]]:
-    """(label, terrain name, terrain options, run settings) for one entry of ``terrains``."""
+) -> tuple[str, str, dict[str, Any], dict[str, Any], str]:
+    """(label, terrain name, terrain options, run settings, group) for one entry of ``terrains``."""
     if isinstance(entry, str):
-        return entry, entry, {}, {}
+        return entry, entry, {}, {}, entry
     extra = sorted(set(entry) - TERRAIN_KEYS)
     if extra:
         raise UserError(
@@ -119,10 +157,79 @@ def _terrain_entry(
         settings["noise_variance"] = campaign_value(
             noise, entry["noise_variance"], f"{path}: terrain {name!r}"
         )
-    label = entry.get("label", name)
+    # A realisation of a generator's seed is labelled apart from the others by default.
+    default = f"{name}-terrain-seed{options['seed']}" if "seed" in options else name
+    label = entry.get("label", default)
     if not isinstance(label, str) or not label:
         raise UserError(f"{path}: terrain {name!r}: label must be a non-empty string, got {label!r}")
-    return label, name, dict(options), settings
+    group = entry.get("group", label)
+    if not isinstance(group, str) or not group:
+        raise UserError(f"{path}: terrain {name!r}: group must be a non-empty string, got {group!r}")
+    return label, name, dict(options), settings, group
+
+
+def _primaries(
+    document: dict[str, Any], path: Path, *, strategies: list[str], groups: list[str], models: list[str]
+) -> tuple[PrimaryComparison, ...]:
+    """The campaign's ``[[primary]]`` comparisons, each name checked against the campaign."""
+    entries = document.get("primary", [])
+    if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+        raise UserError(f"{path}: 'primary' must be a list of tables ([[primary]] entries), got {entries!r}")
+    metrics = [metric.key for metric in PAIRED_METRICS]
+    found = []
+    for number, entry in enumerate(entries, 1):
+        where = f"{path}: primary comparison {number}"
+        extra = sorted(set(entry) - PRIMARY_KEYS)
+        if extra:
+            raise UserError(f"{where}: unknown key {extra[0]!r}; accepted: {', '.join(sorted(PRIMARY_KEYS))}")
+        for key in ("a", "b", "metric"):
+            if not isinstance(entry.get(key), str):
+                raise UserError(f"{where}: {key!r} must be a string, got {entry.get(key)!r}")
+        for key in ("a", "b"):
+            if entry[key] not in strategies:
+                raise UserError(
+                    f"{where}: {key} = {entry[key]!r} is not a strategy label of this campaign; "
+                    f"valid: {', '.join(strategies)}"
+                )
+        if entry["a"] == entry["b"]:
+            raise UserError(f"{where}: compares {entry['a']!r} with itself")
+        if entry["metric"] not in metrics:
+            raise UserError(f"{where}: unknown metric {entry['metric']!r}; valid: {', '.join(metrics)}")
+        direction = entry.get("direction")
+        if direction not in (None, "less", "greater"):
+            raise UserError(f'{where}: direction must be "less" or "greater", got {direction!r}')
+        ratio = entry.get("target_ratio")
+        if ratio is not None:
+            if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not 0 < ratio < float("inf"):
+                raise UserError(f"{where}: target_ratio must be a number > 0, got {ratio!r}")
+            if direction is None:
+                raise UserError(f'{where}: a target_ratio needs a direction ("less" or "greater")')
+        scopes = {}
+        for key, valid in (("terrains", groups), ("models", models)):
+            chosen = entry.get(key, [])
+            if not isinstance(chosen, list) or not all(isinstance(c, str) for c in chosen):
+                raise UserError(f"{where}: {key!r} must be a list of strings, got {chosen!r}")
+            for name in chosen:
+                if name not in valid:
+                    what = "terrain group" if key == "terrains" else "model"
+                    raise UserError(
+                        f"{where}: {name!r} is not a {what} of this campaign; valid: {', '.join(valid)}"
+                    )
+            scopes[key] = tuple(chosen)
+        found.append(
+            PrimaryComparison(
+                a=entry["a"],
+                b=entry["b"],
+                metric=entry["metric"],
+                direction=direction,
+                target_ratio=None if ratio is None else float(ratio),
+                **scopes,
+            )  # fmt: skip
+        )
+    names = [c.name + str(c.terrains) + str(c.models) for c in found]
+    if len(set(names)) != len(names):
+        raise UserError(f"{path}: a primary comparison is named twice")
+    return tuple(found)
 
 
 def load_campaign(path: str | Path) -> list[Trial]:
@@ -148,6 +255,13 @@ def load_campaign(path: str | Path) -> list[Trial]:
     terrains = [_terrain_entry(entry, path) for entry in _list(document, "terrains", (str, dict), path)]
     if len({label for label, *_ in terrains}) != len(terrains):
         raise UserError(f"{path}: two terrains share a label; give one a 'label'")
+    terrain_groups = list(dict.fromkeys(group for *_, group in terrains))
+    for label, *_, group in terrains:
+        if label in terrain_groups and group != label:
+            raise UserError(
+                f"{path}: terrain {label!r} is in group {group!r}, but another entry's group is named "
+                f"{label!r}; rename the group or the label"
+            )
     models = _list(document, "models", str, path)
     seeds = _list(document, "seeds", int, path)
     if any(seed < 0 for seed in seeds):
@@ -186,7 +300,7 @@ def load_campaign(path: str | Path) -> list[Trial]:
         if label in labels:
             raise UserError(f"{path}: two strategies are both labelled {label!r}; give one a 'label'")
         labels.add(label)
-        for environment, terrain, terrain_options, settings in terrains:
+        for environment, terrain, terrain_options, settings, group in terrains:
             for model in models:
                 for seed in seeds:
                     config = RunConfig(
@@ -207,7 +321,9 @@ def load_campaign(path: str | Path) -> list[Trial]:
                     except UserError as error:
                         raise UserError(f"{path}: {error}") from None
                     name = re.sub(r"[^A-Za-z0-9._-]+", "-", f"{environment}-{model}-{label}-seed{seed}")
-                    trials.append(Trial(name, config, environment, label))
+                    trials.append(Trial(name, config, environment, label, group))
+    primary = _primaries(document, path, strategies=sorted(labels), groups=terrain_groups, models=models)
+    trials = [dataclasses.replace(trial, primary=primary) for trial in trials]
     preflight(trials, path)
     return trials
 
