@@ -24,7 +24,9 @@ from mcap.stream_reader import CRCValidationError
 
 from rover_sim.episode.leg import LegReport
 from rover_sim.episode.metrics import (
+    NULL_REASONS_KEY,
     budget_metrics,
+    common_error_metrics,
     cumulative_path_length,
     distance_3d,
     min_location_error,
@@ -330,6 +332,22 @@ def report_document(log: RunLog) -> dict[str, Any]:
     document.update(metrics_from_log(log))
     budget = {key: config.get(f"budget_{key}") for key in ("energy_j", "time_s", "distance_m")}
     document["budget"] = budget
+    if log.grid is not None and log.total_samples is not None:
+        # The error over the budget, as the run's own document has it (the roughness needs
+        # the terrain's raster, which the log does not hold).
+        over_budget, reasons = common_error_metrics(
+            rms=document["rms"],
+            truth=np.asarray(log.grid["truth"], dtype=np.float64),
+            budget=budget,
+            sample_budget=log.total_samples,
+            total_j=document.get("energy_terms_j", {}).get("total_j"),
+            total_s=document.get("time_terms_s", {}).get("total_s"),
+            driven_m=document.get("driven_distance_m", []),
+        )
+        cleaned = null_non_finite({"rms_over_budget": over_budget}, reasons)
+        document["rms_over_budget"] = cleaned["rms_over_budget"]
+        if cleaned.get(NULL_REASONS_KEY):
+            document[NULL_REASONS_KEY] = {**document.get(NULL_REASONS_KEY, {}), **cleaned[NULL_REASONS_KEY]}
     ended = log.metadata.get(SUMMARY_RECORD, {}).get("ended_by")
     if ended is not None:  # logs from before budgets, or cut off, do not say
         document["ended_by"] = ended
