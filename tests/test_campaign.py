@@ -534,3 +534,10 @@ def test_every_number_in_a_campaign_table_names_its_unit():
     assert len(names) == 25
     labels = {"terrain", "model", "strategy"}
     assert all(name in labels or name.endswith(")") and "(" in name for name in names), names
+    # The error over the budget takes the older area's place, and the rough/smooth split joins.
+    row.update({key: [0.5] for key in ("rms_budget_mean", "rms_at_25_percent", "rms_at_50_percent",
+                                       "rms_at_75_percent", "rms_at_100_percent", "rough_rms", "smooth_rms")})  # fmt: skip
+    names = [name.strip() for name in markdown_table([row]).splitlines()[0].strip("|").split("|")]
+    assert len(names) == 28 and "RMS·J area (field units × J)" not in names
+    assert "mean RMS over the budget (field units)" in names
+    assert all(name in labels or name.endswith(")") and "(" in name for name in names), names
