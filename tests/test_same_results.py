@@ -139,6 +139,8 @@ ADDED_SINCE_RECORD = {
     "rms_at_100_percent",
     "rough_rms",
     "smooth_rms",
+    # the orbital map the strategy planned on (issue 26)
+    "orbital_map",
 }
 
 

@@ -8,7 +8,10 @@ never change what it computes.
 A run ends after its sample count, or earlier when a budget (`rover_sim.episode.budget`)
 is spent: a leg that runs out stops where the rover is, which takes its last sample there,
 and a run with too little left for another leg and measurement ends before it;
-``EpisodeResult.ended_by`` says which.
+``EpisodeResult.ended_by`` says which. A failed leg costs what the mission's rules say
+(`strategies.base.FailureCost`): the recovery's time and its hotel load, or, for a
+tip-over where it ends the mission, the run itself (``ended_by`` "tip_over"; the sample
+is still taken where the rover came to rest).
 """
 
 from __future__ import annotations
@@ -33,7 +36,17 @@ from rover_sim.episode.metrics import (
     rms_error,
     settling_convergence,
 )
-from strategies.base import BudgetLeft, Grid, Leg, LegCostPrior, Observation, Strategy, TerrainView
+from rover_sim.episode.orbital import terrain_view
+from strategies.base import (
+    BudgetLeft,
+    FailureCost,
+    Grid,
+    Leg,
+    LegCostPrior,
+    Observation,
+    Strategy,
+    TerrainView,
+)
 from terrains.base import Terrain
 
 __all__ = [
@@ -179,7 +192,8 @@ class EpisodeResult:
     wall_seconds: float
     #: Why a metric is None although the run got that far: {metric: reason}.
     null_reasons: dict[str, str] = field(default_factory=dict)
-    #: What ended the run: "samples" (its count) or a budget ("energy", "time", "distance").
+    #: What ended the run: "samples" (its count), a budget ("energy", "time", "distance"), or
+    #: "tip_over" (a tip-over where it ends the mission).
     ended_by: str = "samples"
     #: The books (`EnergyLedger`): what was left, and the distance driven per sample.
     ledger: EnergyLedger | None = None
@@ -209,66 +223,6 @@ def grid_of(terrain: Terrain) -> Grid:
         shape=terrain.grid_shape,
         spacing_m=terrain.grid_spacing_m,
     )
-
-
-def _slope_gradient(terrain: Terrain) -> tuple[np.ndarray, np.ndarray]:
-    """(m,) height gradients d z / d x and d z / d y at the grid cells over one grid spacing
-    (central differences; one-sided at the map's edge or beside a hole)."""
-    xy = terrain.grid_xy_m
-    half = terrain.grid_spacing_m / 2
-    here = terrain.height_at(xy)
-    gradients = []
-    for axis in (0, 1):
-        step = np.zeros(2)
-        step[axis] = half
-        ahead, behind = terrain.height_at(xy + step), terrain.height_at(xy - step)
-        central = (ahead - behind) / (2 * half)
-        gradients.append(
-            np.where(
-                np.isfinite(central),
-                central,
-                np.where(np.isfinite(ahead), (ahead - here) / half, (here - behind) / half),
-            )
-        )
-    return gradients[0], gradients[1]
-
-
-def _rough_slope_deg(terrain: Terrain) -> np.ndarray:
-    """(m,) the 90th percentile of the elevation raster's own slopes within each cell's
-    square (one grid spacing on a side), degrees; NaN where the square has no data."""
-    raster = terrain.elevation
-    grad_y, grad_x = np.gradient(raster.values, raster.dy_m, raster.dx_m)
-    pixel_slope = np.degrees(np.arctan(np.hypot(grad_x, grad_y)))
-    half = terrain.grid_spacing_m / 2
-    rows, cols = raster.shape
-    out = np.full(terrain.num_cells, np.nan)
-    for i, (x, y) in enumerate(terrain.grid_xy_m):
-        c0 = max(0, int(np.ceil((x - half - raster.x0_m) / raster.dx_m - 1e-9)))
-        c1 = min(cols - 1, int(np.floor((x + half - raster.x0_m) / raster.dx_m + 1e-9)))
-        r0 = max(0, int(np.ceil((y - half - raster.y0_m) / raster.dy_m - 1e-9)))
-        r1 = min(rows - 1, int(np.floor((y + half - raster.y0_m) / raster.dy_m + 1e-9)))
-        square = pixel_slope[r0 : r1 + 1, c0 : c1 + 1]
-        known = square[np.isfinite(square)]
-        if known.size:
-            out[i] = float(np.percentile(known, 90))
-    return out
-
-
-def terrain_view(terrain: Terrain) -> TerrainView:
-    """The terrain as an orbiter maps it, on the planning grid: elevation, slope over one
-    grid spacing, aspect (the downhill compass direction, 0 north, 90 east) and the
-    roughness within each cell (`strategies.base.TerrainView`)."""
-    elevation = terrain.height_at(terrain.grid_xy_m)
-    grad_x, grad_y = _slope_gradient(terrain)
-    steepness = np.hypot(grad_x, grad_y)
-    slope = np.degrees(np.arctan(steepness))
-    aspect = np.degrees(np.arctan2(-grad_x, -grad_y)) % 360.0
-    aspect = np.where(slope < 0.01, 0.0, aspect)
-    aspect = np.where(np.isfinite(slope), aspect, np.nan)
-    rough = _rough_slope_deg(terrain)
-    for values in (elevation, slope, aspect, rough):
-        values.setflags(write=False)
-    return TerrainView(elevation_m=elevation, slope_deg=slope, aspect_deg=aspect, rough_slope_deg=rough)
 
 
 def _driven_m(leg: LegReport | None, start_xy_m: np.ndarray, stop_xy_m: np.ndarray) -> float:
@@ -345,6 +299,11 @@ class Episode:
             leg, measurement and computing (`EnergyLedger`).
         cost_prior: what legs are expected to cost (`strategies.base.LegCostPrior`),
             handed to the strategy in every observation.
+        recovery_s: mission time a failed leg costs (a stuck rover's extraction, a tipped
+            one's righting), s, with the hotel load over it (physics mode); 0: none.
+        tip_over_ends_run: a tip-over ends the mission.
+        view: the terrain as the strategy knows it, from the orbital map
+            (`rover_sim.episode.orbital`); default the exact map, ``terrain_view(terrain)``.
 
     Attributes:
         grid: the planning grid (`strategies.base.Grid`).
@@ -372,7 +331,12 @@ class Episode:
         budget: Budget | None = None,
         power: PowerModel | None = None,
         cost_prior: LegCostPrior | None = None,
+        recovery_s: float = 0.0,
+        tip_over_ends_run: bool = False,
+        view: TerrainView | None = None,
     ) -> None:
+        if not (math.isfinite(recovery_s) and recovery_s >= 0):
+            raise ValueError(f"recovery_s must be a finite number >= 0, got {recovery_s!r}")
         if samples > terrain.num_cells:
             raise ValueError(f"samples={samples} exceeds the {terrain.num_cells} planning cells")
         self._started = time.perf_counter()
@@ -386,10 +350,20 @@ class Episode:
             )
         self.power = power if mover.mode != "grid" else None
         self.cost_prior = cost_prior
+        self.failure_cost = FailureCost(
+            extraction_s=float(recovery_s),
+            extraction_j=0.0 if self.power is None else self.power.hotel_w * float(recovery_s),
+            tip_over_ends_run=bool(tip_over_ends_run),
+        )
         self.ledger = EnergyLedger(
             budget, self.power, brake_reserve_s=float(getattr(mover, "brake_reserve_s", 0.0))
         )
-        self.view = terrain_view(terrain)
+        if view is not None and any(
+            np.shape(getattr(view, name)) != (terrain.num_cells,)
+            for name in ("elevation_m", "slope_deg", "aspect_deg", "rough_slope_deg")
+        ):
+            raise ValueError(f"the terrain view is not of this terrain's {terrain.num_cells} planning cells")
+        self.view = terrain_view(terrain) if view is None else view
         self.legs: list[Leg] = []
         self.ended_by = "samples"
         self._flop_unreported = False
@@ -441,6 +415,7 @@ class Episode:
             legs=tuple(self.legs),
             budget_left=BudgetLeft(**self.ledger.left()),
             cost_prior=self.cost_prior,
+            failure_cost=self.failure_cost,
         )
 
     def step(self, proposal: object, *, unusable: str | None = None) -> Sample:
@@ -524,11 +499,14 @@ class Episode:
             self.predict_seconds.append(None)
             sample_flop = None
         leg = move.leg
+        fault = None if leg is None else leg.fault
+        ends_run = fault == "tip_over" and self.failure_cost.tip_over_ends_run
         own = self.ledger.add_sample(
             distance_m=_driven_m(leg, leg_start, position),
             drive_j=0.0 if leg is None else float(leg.drive_energy_j),
             drive_s=0.0 if leg is None else float(leg.drive_time_s),
             fit_flop=sample_flop or 0.0,
+            recovery_s=self.failure_cost.extraction_s if fault is not None and not ends_run else 0.0,
         )
         sample = dataclasses.replace(
             sample, cost=own if self.power is not None else None, compute_flop=sample_flop
@@ -543,6 +521,9 @@ class Episode:
             callback.on_sample(sample, error, spread)
         if move.stopped_by is not None:
             self.ended_by = str(move.stopped_by)
+            self._stopped = True
+        elif ends_run:
+            self.ended_by = "tip_over"
             self._stopped = True
         self.observation = self._observe()
         return sample

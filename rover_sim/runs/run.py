@@ -16,7 +16,6 @@ import numpy as np
 
 from models import numerics
 from rover_sim.episode import Episode, EpisodeCallback, EpisodeResult, Fitter, Sample
-from rover_sim.episode.loop import _rough_slope_deg
 from rover_sim.episode.metrics import (
     SLIP_KEYS,
     budget_metrics,
@@ -26,6 +25,7 @@ from rover_sim.episode.metrics import (
     rms_by_roughness,
     slip_null_reasons,
 )
+from rover_sim.episode.orbital import _rough_slope_deg, map_seed, orbital_map, terrain_view
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_npz_atomic
 from rover_sim.records.metrics_file import (
@@ -36,6 +36,7 @@ from rover_sim.records.metrics_file import (
     ConvergenceRecord,
     EnergyTerms,
     MetricsDocument,
+    OrbitalMapRecord,
     PhysicsConvergence,
     PhysicsMetrics,
     ProjectionRecord,
@@ -47,7 +48,7 @@ from rover_sim.records.metrics_file import (
     TimeTerms,
     as_json,
 )
-from rover_sim.registry import build, make_model, make_strategy, make_terrain, options_of
+from rover_sim.registry import build_terrain, make_model, make_strategy, make_terrain, options_of
 from rover_sim.runs.options import RunConfig
 from rover_sim.sim.rover import make_rover
 from rover_sim.sim.soil import make_soil
@@ -63,7 +64,7 @@ def load_terrain(config: RunConfig) -> Terrain:
         from terrains.geotiff import terrain_from_geotiff
 
         factory = functools.partial(terrain_from_geotiff, config.dem, config.science)
-        return build(factory, config.resolved_terrain_options, "GeoTIFF terrain", config.dem)
+        return build_terrain(factory, config.resolved_terrain_options, "GeoTIFF terrain", config.dem)
     options = dict(config.terrain_options)
     if config.world_scale is not None:
         options["world_scale"] = config.world_scale
@@ -142,7 +143,7 @@ def metrics_record(
         driven_m=spent["driven_distance_m"],
     )
     by_roughness, roughness_reasons = rms_by_roughness(
-        result.final_mean, terrain.truth, _rough_slope_deg(terrain)
+        result.final_mean, terrain.truth, _rough_slope_deg(terrain, terrain.elevation)
     )
     reasons.update(over_budget_reasons)
     reasons.update({f"rms_by_roughness.{key}": why for key, why in roughness_reasons.items()})
@@ -155,6 +156,7 @@ def metrics_record(
             body=config.body,
             rover=config.rover,
             soil=mover_soil(config, terrain),
+            soil_draw=physics_ground(config, terrain)[2],
             gravity_m_s2=mover_gravity(config, terrain),
             timestep_s=mover_timestep(config),
             power_model=power,  # the power model the run's books were kept with
@@ -213,6 +215,7 @@ def metrics_record(
         compute_flop=tuple(s.compute_flop for s in result.samples),
         # The terrain's map projection (a GeoTIFF's, the lunar swath's); None: no map.
         projection=None if terrain.projection is None else ProjectionRecord(**terrain.projection.as_dict()),
+        orbital_map=OrbitalMapRecord(product=config.map_product, **config.resolved_map.as_dict()),
         # The numerical mode the models computed in: whether this run's numbers are the ones
         # every x86-64 machine gets for its seed.
         numerics=numerics.current(),
@@ -249,6 +252,36 @@ def mover_gravity(config: RunConfig, terrain: Terrain) -> float:
 def mover_soil(config: RunConfig, terrain: Terrain) -> str:
     """The soil the physics runs on: ``--soil``, else the terrain's default."""
     return config.soil if config.soil is not None else terrain.default_soil
+
+
+#: The spawn key of the soil draw's random stream (`physics_ground`), apart from the
+#: episode's own (the start, the strategy and the noise: `rover_sim.episode.Episode`).
+SOIL_DRAW_STREAM = 26
+
+
+def physics_ground(config: RunConfig, terrain: Terrain) -> tuple[Any, Any, Any]:
+    """The soil the strategies' cost prior knows (the nominal one, `mover_soil`), the one
+    the wheels drive on, and the draw (`rover_sim.sim.soil.SoilDraw`) that made it, or None:
+    with ``--soil-variation`` a soil drawn from the nominal one's published ranges, from the
+    run's seed; else the nominal soil itself.
+
+    Raises:
+        UserError: a bad soil name, or a variation asked of a soil without published ranges.
+    """
+    from rover_sim.sim.soil import ReeceSoil, drawn_soil
+
+    name = mover_soil(config, terrain)
+    nominal = make_soil(name)
+    if not config.soil_variation:
+        return nominal, nominal, None
+    if not isinstance(nominal, ReeceSoil):
+        raise UserError(
+            f"--soil-variation draws a Wong-Reece soil from its published ranges; the soil {name!r} is "
+            f"{type(nominal).__name__}: give a Wong-Reece soil (see `rover-sim list`)"
+        )
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(SOIL_DRAW_STREAM,)))
+    driven, draw = drawn_soil(nominal, rng)
+    return nominal, driven, draw
 
 
 def mover_timestep(config: RunConfig) -> float:
@@ -316,6 +349,7 @@ def run_metadata(
     model_options: dict[str, Any],
     strategy_options: dict[str, Any],
     soil: str | None = None,
+    soil_draw: Any = None,
 ) -> dict[str, dict[str, str]]:
     """The run's configuration and software versions, as string records for the MCAP log."""
     import platform
@@ -329,8 +363,11 @@ def run_metadata(
     settings = {key: json.dumps(value) for key, value in dataclasses.asdict(config).items()}
     settings["resolved_model_options"] = json.dumps(model_options)
     settings["resolved_strategy_options"] = json.dumps(strategy_options)
+    settings["resolved_map"] = json.dumps({"product": config.map_product, **config.resolved_map.as_dict()})
     if soil is not None:
         settings["resolved_soil"] = json.dumps(soil)
+    if soil_draw is not None:
+        settings["soil_draw"] = json.dumps(soil_draw.as_dict())
     return {"config": settings, "versions": versions}
 
 
@@ -360,7 +397,7 @@ def build_parts(
     )
     model = make_model(config.model, seed=config.seed, **config.model_options)
     rover = make_rover(config.rover) if config.mode == "physics" else None
-    soil = make_soil(mover_soil(config, terrain)) if config.mode == "physics" else None
+    soil = physics_ground(config, terrain)[1] if config.mode == "physics" else None
     return samples, strategy, model, rover, soil
 
 
@@ -374,6 +411,8 @@ class Run:
         config, terrain, samples: what runs, where, and how many samples.
         strategy: the configured strategy, or None (``with_strategy=False``).
         model: the learner. episode: the `Episode` being stepped.
+        map_view: what the strategy knows of the terrain (`strategies.base.TerrainView`):
+            the view of the configured orbital map (`rover_sim.episode.orbital`).
         strategy_options: the options recorded for what chose the waypoints.
     """
 
@@ -385,6 +424,10 @@ class Run:
         )
         self.strategy_options = (
             options_of(self.strategy) if setup.strategy_options is None else setup.strategy_options
+        )
+        # What the strategy knows of the terrain: the orbital map, never the ground it drives on.
+        self.map_view = terrain_view(
+            terrain, orbital_map(terrain, config.resolved_map, seed=map_seed(config.seed))
         )
         if record and out is not None and config.render and config.mode == "physics":
             from rover_sim.records.render import require_rendering
@@ -410,6 +453,7 @@ class Run:
                     model_options=options_of(self.model),
                     strategy_options=self.strategy_options,
                     soil=mover_soil(config, terrain) if config.mode == "physics" else None,
+                    soil_draw=physics_ground(config, terrain)[2] if config.mode == "physics" else None,
                 )
                 self.recorder = McapRecorder(out / "run.mcap", metadata=metadata)
                 callbacks.append(self.recorder)
@@ -452,8 +496,9 @@ class Run:
                     timestep_s=mover_timestep(config),
                 )
                 mover = PhysicsMover(options=options, observers=observers, rover=rover, soil=soil)
+                known_soil = physics_ground(config, terrain)[0]  # the nominal soil, whatever was drawn
                 cost_prior = leg_cost_prior(
-                    rover, soil, gravity_m_s2=options.gravity_m_s2, speed_m_s=controller.speed_limit_m_s
+                    rover, known_soil, gravity_m_s2=options.gravity_m_s2, speed_m_s=controller.speed_limit_m_s
                 )
             self.episode = Episode(
                 terrain,
@@ -468,6 +513,9 @@ class Run:
                 budget=config.budget,
                 power=None if rover is None else rover.power,
                 cost_prior=cost_prior,
+                recovery_s=float(config.stuck_cost_s),
+                tip_over_ends_run=config.tip_over_ends_run,
+                view=self.map_view,
             )
         except BaseException:
             self.close()
