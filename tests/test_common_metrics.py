@@ -159,3 +159,25 @@ def test_the_report_rebuilds_the_error_over_the_budget_from_the_log(tmp_path):
     document = execute(config, tmp_path / "run")
     _, _, rebuilt = write_report(tmp_path / "run")
     assert rebuilt["rms_over_budget"] == document["rms_over_budget"]
+
+
+def test_the_campaign_report_takes_budgeted_physics_runs_of_different_lengths(tmp_path):
+    from rover_sim.records.campaign_report import write_campaign_report
+
+    lengths = set()
+    for strategy in ("active", "cost_aware"):
+        for seed in (0, 1):
+            config = RunConfig(**{**RAMP, "samples": 14, "seed_samples": 4, "strategy": strategy, "seed": seed,
+                                  "budget_energy_j": 4500.0})  # fmt: skip
+            lengths.add(len(execute(config, tmp_path / f"{strategy}-{seed}")["rms"]))
+    assert len(lengths) > 1  # ragged: the battery ran out at different sample counts
+    written = write_campaign_report(tmp_path)
+    names = {path.name for path in written["figures"]}
+    assert {"fig14_rms_vs_energy.png", "fig15_final_rms_vs_energy.png"} <= names
+    assert all(path.stat().st_size > 0 for path in written["figures"])
+    rows = written["rows"]
+    assert all(len(row["rms_budget_mean"]) == 2 and None not in row["rms_budget_mean"] for row in rows)
+    paired_md = written["paired_md"].read_text()
+    assert "| ramp | GP | AL-local | cost-aware | 2 |" in paired_md and "descriptive (2 pairs" in paired_md
+    for name in ("summary.csv", "trials.csv", "summary.md", "paired.md"):
+        assert "nan" not in (tmp_path / "report" / name).read_text().lower(), name
