@@ -216,7 +216,7 @@ def test_a_campaign_report_pairs_ragged_runs_by_realisation_and_seed(tmp_path):
     primary = next(line for line in paired_md.splitlines() if "snake: mean_rms_over_budget" in line)
     assert "| craters | GP | 4 (2) |" in primary
     assert "descriptive (4 pairs" in primary  # 4 pairs cannot reach p < 0.05
-    assert "2 tests (each comparison" in paired_md
+    assert "Their 2 tests (each comparison" in paired_md
     summary = written["summary_md"].read_text()
     assert "mean RMS over the budget (field units)" in summary and "RMS rough > 15°" in summary
     header = written["summary_csv"].read_text().splitlines()[0]

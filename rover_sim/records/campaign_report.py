@@ -447,15 +447,15 @@ def _primary_section(documents: list[dict[str, Any]], primaries: list[paired.Pri
     lines = [
         "## Primary comparisons (Holm-corrected)",
         "",
-        f"The campaign names these comparisons as primary: {len(hypotheses)} "
+        f"The campaign names these comparisons as primary. Their {len(hypotheses)} "
         + ("test" if len(hypotheses) == 1 else "tests")
-        + " (each comparison in each terrain group and model it covers) form one family, whose p-values Holm's step-down procedure "
-        f"adjusts (Holm 1979, Scand. J. Statist. 6, 65-70), holding the chance of any false positive among "
-        f"them at {paired.ALPHA:g}. A test that could not be run (no pairs) stays in the family with p = 1. "
-        "A test whose pairs cannot reach p < "
-        f"{paired.ALPHA:g} is descriptive: its p is not shown. A/B is the ratio of the means; a target is kept "
-        "when A's mean lies on the expected side (and within the target ratio) with a Holm-adjusted p below "
-        f"{paired.ALPHA:g}.",
+        + " (each comparison in each terrain group and model it covers) are one family, whose p-values "
+        "Holm's step-down procedure adjusts (Holm 1979, Scand. J. Statist. 6, 65-70), holding the chance "
+        f"of any false positive among them at {paired.ALPHA:g}. A test that could not be run (no pairs) "
+        f"stays in the family with p = 1. A test whose pairs cannot reach p < {paired.ALPHA:g} is "
+        "descriptive: its p is not shown, and it stays in the family. A / B is the ratio of the means; a "
+        "target is kept when A's mean lies on the expected side (and within the target ratio) with a "
+        f"Holm-adjusted p below {paired.ALPHA:g}.",
         "",
         "| comparison | terrains | model | pairs (realisations) | mean A | mean B | A / B | A − B | p (raw) "
         "| p (Holm) | expected | verdict |",
