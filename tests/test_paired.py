@@ -199,6 +199,7 @@ def test_a_bad_primary_comparison_is_a_clear_error(tmp_path, entry, message):
     assert message in str(error.value)
 
 
+@pytest.mark.slow  # a minute on 2 cores: eight runs on two crater realisations
 def test_a_campaign_report_pairs_ragged_runs_by_realisation_and_seed(tmp_path):
     # Grid runs that a distance budget stops at different sample counts, on two craters.
     second = '\n[[primary]]\na = "active-local"\nb = "snake"\nmetric = "mean_rms_over_budget"\n'
