@@ -14,13 +14,13 @@ from rover_sim.episode.metrics import (
     ROUGH_SLOPE_DEG,
     area_under,
     common_error_metrics,
-    prior_rms,
+    prior_errors,
     rms_by_roughness,
     rms_over_budget,
     spent_against_budget,
 )
 from rover_sim.runs.options import RunConfig
-from rover_sim.runs.run import execute
+from rover_sim.runs.run import execute, load_terrain
 
 RAMP = {"terrain": "ramp", "terrain_options": {"slope_deg": 5.0, "grid_size": 5}, "render": False}
 
@@ -65,10 +65,22 @@ def test_the_prior_error_counts_until_the_first_fit_and_spend_past_the_budget_do
         rms_over_budget([1.0], [0.1], budget=math.nan, prior=1.0)
 
 
-def test_the_prior_error_is_the_fields_spread():
-    truth = np.array([1.0, 2.0, 3.0, 4.0, np.nan])
-    assert prior_rms(truth) == pytest.approx(np.std([1.0, 2.0, 3.0, 4.0]))
-    assert prior_rms(np.array([np.nan])) is None
+def test_the_prior_error_is_a_constant_at_the_mean_of_the_values_measured_so_far():
+    # By hand, the field 0 and 2 on two cells: a constant c is off by sqrt(((0-c)^2 + (2-c)^2) / 2).
+    truth = np.array([0.0, 2.0, np.nan])  # the unknown cell is left out
+    before, after = prior_errors([4.0, 0.0, 2.0], truth)
+    assert before == pytest.approx(math.sqrt(10))  # the first sample's value, 4
+    assert after == pytest.approx([math.sqrt(10), math.sqrt(2), math.sqrt(2)])  # means 4, 2, 2
+    before, after = prior_errors([None, 1.0], truth)  # before any value: the first one known
+    assert before == after[0] == after[1] == pytest.approx(1.0)
+    assert "measured no value" in prior_errors([None], truth)
+    assert "no known value" in prior_errors([1.0], np.array([np.nan]))
+    # Until the first fit the prior after each sample counts: 1.0 to 10, 0.9 to 20, 0.7 to 40,
+    # then the fit's 0.3 held to the budget at 50.
+    out = rms_over_budget([10.0, 20.0, 40.0], [None, None, 0.3], budget=50.0, prior=[0.9, 0.7, 0.5],
+                          prior_before=1.0)  # fmt: skip
+    assert out["mean_rms"] == pytest.approx((10 * 1.0 + 10 * 0.9 + 20 * 0.7 + 10 * 0.3) / 50)
+    assert out["rms_at_25_percent"] == 0.9 and out["rms_at_75_percent"] == 0.7
 
 
 def test_the_budget_that_applies_is_energy_then_time_then_distance_then_samples():
@@ -87,26 +99,27 @@ def test_the_budget_that_applies_is_energy_then_time_then_distance_then_samples(
 
 
 def test_what_cannot_be_computed_is_null_with_its_reason_never_nan():
+    common = {"values": [0.0, 1.0], "total_j": None, "total_s": None, "driven_m": [1.0, 2.0]}
     record, reasons = common_error_metrics(
-        rms=[None, 0.2], truth=np.array([0.0, 1.0]), budget={"energy_j": 50.0}, sample_budget=2,
-        total_j=None, total_s=None, driven_m=[1.0, 2.0],
-    )  # fmt: skip
+        rms=[None, 0.2], truth=np.array([0.0, 1.0]), budget={"energy_j": 50.0}, sample_budget=2, **common
+    )
     assert record["mean_rms"] is None and record["rms_at_50_percent"] is None
     assert "battery books" in reasons["rms_over_budget.mean_rms"]
     record, reasons = common_error_metrics(
-        rms=[None, 0.2], truth=np.array([np.nan, np.nan]), budget={}, sample_budget=4,
-        total_j=None, total_s=None, driven_m=[1.0, 2.0],
-    )  # fmt: skip
+        rms=[None, 0.2], truth=np.array([np.nan, np.nan]), budget={}, sample_budget=4, **common
+    )
     assert record["prior_rms"] is None and "no known value" in reasons["rms_over_budget.prior_rms"]
+    assert record["mean_rms"] is None and "no prior error" in reasons["rms_over_budget.mean_rms"]
     json.dumps(record, allow_nan=False)
     record, reasons = common_error_metrics(
-        rms=[None, 0.2], truth=np.array([0.0, 1.0]), budget={}, sample_budget=4,
-        total_j=None, total_s=None, driven_m=[1.0, 2.0],
-    )  # fmt: skip
-    # Over samples: the prior 0.5 for samples 0-2, then 0.2 held to the 4th.
+        rms=[None, 0.2], truth=np.array([0.0, 1.0]), budget={}, sample_budget=4, **common
+    )
+    # Over samples: the constant 0 (the first value, then the mean of the first) is off by
+    # sqrt(1/2) until the fit after sample 2, whose 0.2 is held to the 4th.
     assert record["spent"] == "samples" and record["budget"] == 4.0 and not reasons
-    assert record["mean_rms"] == pytest.approx((2 * 0.5 + 2 * 0.2) / 4)
-    assert record["rms_at_25_percent"] == 0.5 and record["rms_at_50_percent"] == 0.2
+    assert record["prior_rms"] == pytest.approx(math.sqrt(0.5))
+    assert record["mean_rms"] == pytest.approx((2 * math.sqrt(0.5) + 2 * 0.2) / 4)
+    assert record["rms_at_25_percent"] == pytest.approx(math.sqrt(0.5)) and record["rms_at_50_percent"] == 0.2
 
 
 # -- rough and smooth ----------------------------------------------------------------------
@@ -129,18 +142,23 @@ def test_the_error_is_split_by_the_true_grounds_roughness():
 
 
 def test_a_run_writes_its_error_over_the_budget_and_by_roughness():
-    document = execute(
-        RunConfig(**{**RAMP, "samples": 14, "seed_samples": 4, "budget_energy_j": 3000.0, "seed": 1}), None
-    )
+    config = RunConfig(**{**RAMP, "samples": 14, "seed_samples": 4, "budget_energy_j": 3000.0, "seed": 1})
+    document = execute(config, None)
     over = document["rms_over_budget"]
     assert over["spent"] == "energy_j" and over["budget"] == 3000.0
-    # Recomputed from the file's own series: the step function over [0, budget].
+    # Recomputed from the file's own series: the step function over [0, budget], the prior
+    # (a constant at the running mean of the measured values) until the first fit.
+    truth = load_terrain(config).truth
     spent, rms = document["energy_terms_j"]["total_j"], document["rms"]
-    points = [0.0] + [x for x, e in zip(spent, rms, strict=True) if e is not None]
-    errors = [over["prior_rms"]] + [e for e in rms if e is not None]
+    values = [s["value"] for s in document["samples"]]
+    first = next(i for i, e in enumerate(rms) if e is not None)
+    priors = [float(np.sqrt(np.mean((truth - np.mean(values[: i + 1])) ** 2))) for i in range(first)]
+    points = [0.0, *spent[:first], *(x for x, e in zip(spent, rms, strict=True) if e is not None)]
+    errors = [float(np.sqrt(np.mean((truth - values[0]) ** 2))), *priors, *(e for e in rms if e is not None)]
     ends = [*points[1:], 3000.0]
     area = sum(e * (min(b, 3000.0) - min(a, 3000.0)) for a, b, e in zip(points, ends, errors, strict=True))
     assert over["mean_rms"] == pytest.approx(area / 3000.0)
+    assert over["prior_rms"] == pytest.approx(priors[-1])
     final = [e for e in rms if e is not None][-1]
     if spent[-1] <= 3000.0:
         assert over["rms_at_100_percent"] == final

@@ -25,7 +25,7 @@ __all__ = [
     "budget_metrics",
     "BUDGET_FRACTIONS_PERCENT",
     "ROUGH_SLOPE_DEG",
-    "prior_rms",
+    "prior_errors",
     "rms_over_budget",
     "spent_against_budget",
     "rms_by_roughness",
@@ -308,38 +308,63 @@ BUDGET_FRACTIONS_PERCENT = (25, 50, 75, 100)
 ROUGH_SLOPE_DEG = 15.0
 
 
-def prior_rms(truth: np.ndarray) -> float | None:
-    """The prior error: the RMS error of the best prediction a learner can make with no
-    fitted model, field units; None when the field has no finite value.
+def prior_errors(values: Sequence[float | None], truth: np.ndarray) -> tuple[float, list[float]] | str:
+    """The prior error: what a learner's error is while it has no fitted model, field units.
 
-    That prediction is one constant, and no constant does better than the field's own
-    mean, whose RMS error is the field's spread (its standard deviation over the planning
-    cells, ``sqrt(mean((truth - mean(truth))^2))``). It is the same for every strategy,
-    start and seed on a terrain (the mean of the samples taken so far would differ between
-    them, and would charge a run for its luck before it has fitted anything), and it is the
-    bar that a fitted model has to beat to have learned anything.
+    With no model, the best prediction a learner can make of the field is one constant, and
+    the one it can know is the mean of the values it has measured so far; before its first
+    measurement, the first sample's value (the first thing it will know). Its error is the
+    RMS error of that constant against the truth over the planning cells. The rule is the
+    same for every strategy; the values are each run's own, so a run is charged for what it
+    actually knew. (The field's own spread, the error of the best constant of all, would
+    need the true mean, which no learner has before its fit: with it, a run that never
+    fitted would score better than one whose first fits were still rough.)
 
     Args:
+        values: (n,) the value measured at each sample (None: none measured there).
         truth: (m,) the true field at the planning cells (NaN: unknown, left out).
+
+    Returns:
+        (before, after): the error before the first sample, and (n,) the error after each
+        sample; or, when it cannot be computed (no value measured, no finite truth), why.
     """
-    values = np.asarray(truth, dtype=np.float64)
-    values = values[np.isfinite(values)]
-    if not values.size:
-        return None
-    return float(np.sqrt(np.mean((values - values.mean()) ** 2)))
+    field = np.asarray(truth, dtype=np.float64)
+    field = field[np.isfinite(field)]
+    measured = [float(v) for v in values if v is not None and math.isfinite(v)]
+    if not field.size:
+        return "the field has no known value on the planning grid"
+    if not measured:
+        return "the run measured no value: no constant to predict with"
+
+    def error(constant: float) -> float:
+        return float(np.sqrt(np.mean((field - constant) ** 2)))
+
+    after, total, count = [], 0.0, 0
+    for value in values:
+        if value is not None and math.isfinite(value):
+            total, count = total + float(value), count + 1
+        after.append(error(total / count) if count else error(measured[0]))
+    return error(measured[0]), after
 
 
-def _rms_step(spent: np.ndarray, rms: Sequence[float | None], prior: float) -> tuple[np.ndarray, np.ndarray]:
+def _rms_step(
+    spent: np.ndarray, rms: Sequence[float | None], before: float, prior: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray]:
     """The RMS error as a step function of what was spent: (k,) breakpoints and (k,) errors,
-    the error ``errors[j]`` in force from ``breakpoints[j]`` until the next breakpoint; the
-    prior error from 0 until the first fit. A None after a fit (no new fit) keeps the error
-    in force."""
-    points, errors = [0.0], [prior]
-    for x, error in zip(spent, rms, strict=True):
-        if error is None or not math.isfinite(error):
-            continue
-        points.append(float(x))
-        errors.append(float(error))
+    the error ``errors[j]`` in force from ``breakpoints[j]`` until the next breakpoint:
+    ``before`` from 0 to the first sample, the prior error ``prior[i]`` after each sample
+    until the first fit, each fit's error after it. A None after a fit (no new fit) keeps
+    the error in force."""
+    points, errors = [0.0], [before]
+    fitted = False
+    for x, error, unfitted in zip(spent, rms, prior, strict=True):
+        if error is not None and math.isfinite(error):
+            fitted = True
+            points.append(float(x))
+            errors.append(float(error))
+        elif not fitted:
+            points.append(float(x))
+            errors.append(float(unfitted))
     return np.asarray(points), np.asarray(errors)
 
 
@@ -348,22 +373,25 @@ def rms_over_budget(
     rms: Sequence[float | None],
     *,
     budget: float,
-    prior: float,
+    prior: float | Sequence[float],
+    prior_before: float | None = None,
     fractions_percent: Sequence[float] = BUDGET_FRACTIONS_PERCENT,
 ) -> dict[str, Any]:
     """The RMS error over the whole budget, on one footing for every run.
 
     The error is a step function of what the run had spent (battery energy, time, distance
-    or samples): ``prior`` from 0 until the first fit, then each sample's error from the
-    moment that sample (and its fit) was paid for until the next one, and the final error
-    held from the run's end to the budget's, so a run that stops early is charged its final
-    error for what it left unspent. Spending past the budget is not counted.
+    or samples): the prior error until the first fit (`prior_errors`), then each sample's
+    error from the moment that sample (and its fit) was paid for until the next one, and
+    the final error held from the run's end to the budget's, so a run that stops early is
+    charged its final error for what it left unspent. Spending past the budget is not counted.
 
     Args:
         spent: (n,) cumulative spend after each sample, increasing, in the budget's unit.
         rms: (n,) RMS error after each sample (None before the first fit), field units.
         budget: the budget, > 0, in the unit of ``spent``.
-        prior: the error before the first fit (`prior_rms`), field units.
+        prior: (n,) the prior error after each sample, field units (one number: the same
+            after every sample).
+        prior_before: the prior error before the first sample (default: ``prior``'s first).
         fractions_percent: shares of the budget at which to read the error in force.
 
     Returns:
@@ -374,7 +402,10 @@ def rms_over_budget(
     """
     if not (math.isfinite(budget) and budget > 0):
         raise ValueError(f"the budget must be a finite number > 0, got {budget!r}")
-    points, errors = _rms_step(np.asarray(spent, dtype=np.float64), rms, prior)
+    after = [float(prior)] * len(rms) if isinstance(prior, (int, float)) else [float(p) for p in prior]
+    if prior_before is None:
+        prior_before = float(prior) if isinstance(prior, (int, float)) else after[0]
+    points, errors = _rms_step(np.asarray(spent, dtype=np.float64), rms, prior_before, after)
     ends = np.append(points[1:], budget)
     widths = np.clip(np.minimum(ends, budget) - np.minimum(points, budget), 0.0, None)
     out: dict[str, Any] = {"mean_rms": float(np.sum(widths * errors) / budget)}
@@ -487,6 +518,7 @@ def rms_by_roughness(
 def common_error_metrics(
     *,
     rms: Sequence[float | None],
+    values: Sequence[float | None],
     truth: np.ndarray,
     budget: Mapping[str, float | None],
     sample_budget: int,
@@ -495,37 +527,45 @@ def common_error_metrics(
     driven_m: Sequence[float],
 ) -> tuple[dict[str, Any], dict[str, str]]:
     """metrics.json's ``rms_over_budget``: the run's error over the budget it had
-    (`spent_against_budget`, `rms_over_budget`, the prior error of `prior_rms`), and the
-    reasons (dotted keys) of the values that are null.
+    (`spent_against_budget`, `rms_over_budget`, with the prior error of `prior_errors`),
+    and the reasons (dotted keys) of the values that are null.
 
     Args:
         rms: (n,) RMS error after each sample (None before the first fit), field units.
+        values: (n,) the value measured at each sample (None: none).
         truth: (m,) the true field at the planning cells.
         budget: the run's budgets (``energy_j``, ``time_s``, ``distance_m``; None: none).
         sample_budget: the samples the run was allowed.
         total_j, total_s: (n,) cumulative battery energy (J) and mission time (s), or None
             without the battery's books.
         driven_m: (n,) cumulative distance driven, m.
+
+    ``prior_rms`` is the prior error in force when the first fit replaced it (the constant
+    at the mean of the samples that fit was made from), or at the run's end when it never fitted.
     """
     keys = ["mean_rms", *(f"rms_at_{p:g}_percent" for p in BUDGET_FRACTIONS_PERCENT)]
-    record: dict[str, Any] = {"spent": None, "budget": None, "prior_rms": prior_rms(truth)}
+    record: dict[str, Any] = {"spent": None, "budget": None, "prior_rms": None}
     reasons: dict[str, str] = {}
     axis = spent_against_budget(
         budget=budget, sample_budget=sample_budget, total_j=total_j, total_s=total_s,
         driven_m=driven_m, samples=len(rms),
     )  # fmt: skip
-    why = None
-    if isinstance(axis, str):
-        why = axis
+    prior = prior_errors(values, truth)
+    if not isinstance(prior, str):
+        fits = [i for i, e in enumerate(rms) if e is not None and math.isfinite(e)]
+        # The samples a first fit is made from include its own: the prior just before it.
+        at = fits[0] - 1 if fits else len(rms) - 1
+        record["prior_rms"] = prior[1][at] if at >= 0 else prior[0]
     else:
+        reasons["rms_over_budget.prior_rms"] = prior
+    why = axis if isinstance(axis, str) else None
+    if why is None:
         record["spent"], record["budget"] = axis[0], axis[1]
-        if record["prior_rms"] is None:
-            why = "the field has no known value on the planning grid: no prior error to start from"
+        if isinstance(prior, str):
+            why = f"no prior error to start from: {prior}"
     if why is not None:
         record.update(dict.fromkeys(keys))
         reasons.update({f"rms_over_budget.{key}": why for key in keys})
-        if record["prior_rms"] is None:
-            reasons["rms_over_budget.prior_rms"] = "the field has no known value on the planning grid"
         return record, reasons
-    record.update(rms_over_budget(axis[2], rms, budget=axis[1], prior=record["prior_rms"]))
+    record.update(rms_over_budget(axis[2], rms, budget=axis[1], prior=prior[1], prior_before=prior[0]))
     return record, reasons

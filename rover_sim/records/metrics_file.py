@@ -240,14 +240,16 @@ class SpentMetrics:
 class BudgetErrorRecord:
     """The RMS error over the whole budget, the same footing for every run
     (`rover_sim.episode.metrics.common_error_metrics`): the prior error before the first
-    fit, each fit's error until the next, the final error held to the budget's end.
+    fit (a constant at the mean of the values measured so far), each fit's error until the
+    next, the final error held to the budget's end.
 
     Attributes:
         spent: what the budget counts: battery energy (J), mission time (s), distance
             driven (m), or, with no budget, samples; None when it cannot be measured.
         budget: the budget, in the unit of ``spent``.
-        prior_rms: the error before the first fit: the field's spread (its standard
-            deviation over the planning cells), field units.
+        prior_rms: the prior error when the first fit replaced it: the RMS error of a
+            constant at the mean of the values measured until then (at the run's end when
+            it never fitted), field units.
         mean_rms: the area under the error over [0, budget] divided by the budget, field units.
         rms_at_25_percent ... rms_at_100_percent: the error in force when that share of the
             budget had been spent, field units.

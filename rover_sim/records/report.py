@@ -337,6 +337,7 @@ def report_document(log: RunLog) -> dict[str, Any]:
         # the terrain's raster, which the log does not hold).
         over_budget, reasons = common_error_metrics(
             rms=document["rms"],
+            values=[s["value"] for s in document["samples"]],
             truth=np.asarray(log.grid["truth"], dtype=np.float64),
             budget=budget,
             sample_budget=log.total_samples,

@@ -135,6 +135,7 @@ def metrics_record(
     # ground apart (rough judged on the true ground: a measure, never a strategy's input).
     over_budget, over_budget_reasons = common_error_metrics(
         rms=result.rms,
+        values=[s.value for s in result.samples],
         truth=terrain.truth,
         budget=config.budget.as_dict(),
         sample_budget=config.samples if config.samples is not None else terrain.default_samples,
