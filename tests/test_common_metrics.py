@@ -186,9 +186,9 @@ def test_the_campaign_report_takes_budgeted_physics_runs_of_different_lengths(tm
     for strategy in ("active", "cost_aware"):
         for seed in (0, 1):
             config = RunConfig(**{**RAMP, "samples": 14, "seed_samples": 4, "strategy": strategy, "seed": seed,
-                                  "budget_energy_j": 4500.0})  # fmt: skip
+                                  "budget_energy_j": 4500.0 + 1500.0 * seed})  # fmt: skip
             lengths.add(len(execute(config, tmp_path / f"{strategy}-{seed}")["rms"]))
-    assert len(lengths) > 1  # ragged: the battery ran out at different sample counts
+    assert len(lengths) > 1  # ragged: the batteries ran out at different sample counts
     written = write_campaign_report(tmp_path)
     names = {path.name for path in written["figures"]}
     assert {"fig14_rms_vs_energy.png", "fig15_final_rms_vs_energy.png"} <= names
