@@ -23,6 +23,13 @@ __all__ = [
     "NULL_REASONS_KEY",
     "area_under",
     "budget_metrics",
+    "BUDGET_FRACTIONS_PERCENT",
+    "ROUGH_SLOPE_DEG",
+    "prior_errors",
+    "rms_over_budget",
+    "spent_against_budget",
+    "rms_by_roughness",
+    "common_error_metrics",
 ]
 
 #: The metrics.json key that says why each null metric could not be computed (present only
@@ -286,3 +293,279 @@ def slip_null_reasons(run: Mapping[str, float | None], legs: Sequence[LegReport 
                 if getattr(leg, key) is None:
                     reasons[f"samples[{i}].leg.{key}"] = reason
     return reasons
+
+
+#: The shares of the budget at which metrics.json gives the RMS error in force, percent.
+BUDGET_FRACTIONS_PERCENT = (25, 50, 75, 100)
+
+#: A planning cell is "rough" when the steep tenth of the TRUE ground within it (the 90th
+#: percentile of the elevation raster's pixel slopes in the cell's square) is steeper than
+#: this, degrees. 15 degrees is the slope that VIPER's traverse planning treats as its
+#: nominal limit on regolith (MGRU3 is VIPER's mobility test unit): beyond it a wheeled
+#: rover's slip on loose regolith climbs steeply, legs fail and the samples there are
+#: costly, which is where a learner that avoids risk may leave its error. One fixed
+#: threshold, for every strategy and every run, so that the split is a measure of the ground.
+ROUGH_SLOPE_DEG = 15.0
+
+
+def prior_errors(values: Sequence[float | None], truth: np.ndarray) -> tuple[float, list[float]] | str:
+    """The prior error: what a learner's error is while it has no fitted model, field units.
+
+    With no model, the best prediction a learner can make of the field is one constant, and
+    the one it can know is the mean of the values it has measured so far; before its first
+    measurement, the first sample's value (the first thing it will know). Its error is the
+    RMS error of that constant against the truth over the planning cells. The rule is the
+    same for every strategy; the values are each run's own, so a run is charged for what it
+    actually knew. (The field's own spread, the error of the best constant of all, would
+    need the true mean, which no learner has before its fit: with it, a run that never
+    fitted would score better than one whose first fits were still rough.)
+
+    Args:
+        values: (n,) the value measured at each sample (None: none measured there).
+        truth: (m,) the true field at the planning cells (NaN: unknown, left out).
+
+    Returns:
+        (before, after): the error before the first sample, and (n,) the error after each
+        sample; or, when it cannot be computed (no value measured, no finite truth), why.
+    """
+    field = np.asarray(truth, dtype=np.float64)
+    field = field[np.isfinite(field)]
+    measured = [float(v) for v in values if v is not None and math.isfinite(v)]
+    if not field.size:
+        return "the field has no known value on the planning grid"
+    if not measured:
+        return "the run measured no value: no constant to predict with"
+
+    def error(constant: float) -> float:
+        return float(np.sqrt(np.mean((field - constant) ** 2)))
+
+    after, total, count = [], 0.0, 0
+    for value in values:
+        if value is not None and math.isfinite(value):
+            total, count = total + float(value), count + 1
+        after.append(error(total / count) if count else error(measured[0]))
+    return error(measured[0]), after
+
+
+def _rms_step(
+    spent: np.ndarray, rms: Sequence[float | None], before: float, prior: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The RMS error as a step function of what was spent: (k,) breakpoints and (k,) errors,
+    the error ``errors[j]`` in force from ``breakpoints[j]`` until the next breakpoint:
+    ``before`` from 0 to the first sample, the prior error ``prior[i]`` after each sample
+    until the first fit, each fit's error after it. A None after a fit (no new fit) keeps
+    the error in force."""
+    points, errors = [0.0], [before]
+    fitted = False
+    for x, error, unfitted in zip(spent, rms, prior, strict=True):
+        if error is not None and math.isfinite(error):
+            fitted = True
+            points.append(float(x))
+            errors.append(float(error))
+        elif not fitted:
+            points.append(float(x))
+            errors.append(float(unfitted))
+    return np.asarray(points), np.asarray(errors)
+
+
+def rms_over_budget(
+    spent: Sequence[float],
+    rms: Sequence[float | None],
+    *,
+    budget: float,
+    prior: float | Sequence[float],
+    prior_before: float | None = None,
+    fractions_percent: Sequence[float] = BUDGET_FRACTIONS_PERCENT,
+) -> dict[str, Any]:
+    """The RMS error over the whole budget, on one footing for every run.
+
+    The error is a step function of what the run had spent (battery energy, time, distance
+    or samples): the prior error until the first fit (`prior_errors`), then each sample's
+    error from the moment that sample (and its fit) was paid for until the next one, and
+    the final error held from the run's end to the budget's, so a run that stops early is
+    charged its final error for what it left unspent. Spending past the budget is not counted.
+
+    Args:
+        spent: (n,) cumulative spend after each sample, increasing, in the budget's unit.
+        rms: (n,) RMS error after each sample (None before the first fit), field units.
+        budget: the budget, > 0, in the unit of ``spent``.
+        prior: (n,) the prior error after each sample, field units (one number: the same
+            after every sample).
+        prior_before: the prior error before the first sample (default: ``prior``'s first).
+        fractions_percent: shares of the budget at which to read the error in force.
+
+    Returns:
+        ``mean_rms``: the area under the step function over [0, budget], divided by the
+        budget (a mean RMS over the budget, field units); ``rms_at_P_percent`` for each P of
+        ``fractions_percent``: the error in force when P % of the budget had been spent
+        (field units).
+    """
+    if not (math.isfinite(budget) and budget > 0):
+        raise ValueError(f"the budget must be a finite number > 0, got {budget!r}")
+    after = [float(prior)] * len(rms) if isinstance(prior, (int, float)) else [float(p) for p in prior]
+    if prior_before is None:
+        prior_before = float(prior) if isinstance(prior, (int, float)) else after[0]
+    points, errors = _rms_step(np.asarray(spent, dtype=np.float64), rms, prior_before, after)
+    ends = np.append(points[1:], budget)
+    widths = np.clip(np.minimum(ends, budget) - np.minimum(points, budget), 0.0, None)
+    out: dict[str, Any] = {"mean_rms": float(np.sum(widths * errors) / budget)}
+    for percent in fractions_percent:
+        at = budget * percent / 100.0
+        # The last step that had begun by then (the final error once the run has ended).
+        index = int(np.searchsorted(points, at * (1 + 1e-12), side="right")) - 1
+        out[f"rms_at_{percent:g}_percent"] = float(errors[max(index, 0)])
+    return out
+
+
+#: What a run's RMS error is integrated over, in order of precedence: (budget key, spend
+#: key). Runs with no budget at all are measured over their sample count.
+SPENT_AXES = (("energy_j", "energy_j"), ("time_s", "time_s"), ("distance_m", "distance_m"))
+
+
+def spent_against_budget(
+    *,
+    budget: Mapping[str, float | None],
+    sample_budget: int,
+    total_j: Sequence[float] | None,
+    total_s: Sequence[float] | None,
+    driven_m: Sequence[float],
+    samples: int,
+) -> tuple[str, float, list[float]] | str:
+    """The axis a run's error is measured against, the budget on it and what it spent.
+
+    The first budget the run had of energy (J), time (s) and distance (m), in that order;
+    without any, the sample count. Energy and time need the battery's books (physics mode
+    with a power model): without them the axis cannot be built.
+
+    Args:
+        budget: the run's budgets (`rover_sim.episode.budget.Budget.as_dict`'s keys).
+        sample_budget: the samples the run was allowed.
+        total_j, total_s: (n,) cumulative battery energy and mission time, or None.
+        driven_m: (n,) cumulative distance driven.
+        samples: n, the samples the run took.
+
+    Returns:
+        (axis, budget, (n,) spend) with axis one of "energy_j", "time_s", "distance_m",
+        "samples"; or, when the axis cannot be built, the reason.
+    """
+    series = {"energy_j": total_j, "time_s": total_s, "distance_m": driven_m}
+    for key, _ in SPENT_AXES:
+        limit = budget.get(key)
+        if limit is None:
+            continue
+        spent = series[key]
+        if spent is None:
+            return f"the run had a {key} budget but no battery books to measure its spend against"
+        if len(spent) != samples:
+            return f"the run's {key} spend has {len(spent)} entries for its {samples} samples"
+        return key, float(limit), [float(x) for x in spent]
+    return "samples", float(sample_budget), [float(i + 1) for i in range(samples)]
+
+
+def rms_by_roughness(
+    prediction: np.ndarray | None,
+    truth: np.ndarray,
+    rough_slope_deg: np.ndarray,
+    *,
+    threshold_deg: float = ROUGH_SLOPE_DEG,
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """The final RMS error on the rough cells and on the smooth cells apart.
+
+    A cell is rough when ``rough_slope_deg`` (the steep tenth of the TRUE ground within it)
+    is above ``threshold_deg``, smooth when at or below it; cells whose roughness, truth or
+    prediction is unknown (NaN) are in neither.
+
+    Args:
+        prediction: (m,) the final predicted mean on the planning cells, or None (no fit).
+        truth: (m,) the true field there.
+        rough_slope_deg: (m,) each cell's roughness, degrees.
+        threshold_deg: the roughness above which a cell is rough, degrees.
+
+    Returns:
+        (record, reasons): ``threshold_deg``, ``rough_cells``, ``smooth_cells`` (counts),
+        ``rough_rms`` and ``smooth_rms`` (field units; None when the set is empty or the
+        run never fitted), and the reasons of those that are None, by key.
+    """
+    truth = np.asarray(truth, dtype=np.float64)
+    slope = np.asarray(rough_slope_deg, dtype=np.float64)
+    known = np.isfinite(slope) & np.isfinite(truth)
+    if prediction is not None:
+        prediction = np.asarray(prediction, dtype=np.float64)
+        known &= np.isfinite(prediction)
+    rough, smooth = known & (slope > threshold_deg), known & (slope <= threshold_deg)
+    out: dict[str, Any] = {
+        "threshold_deg": float(threshold_deg),
+        "rough_cells": int(rough.sum()),
+        "smooth_cells": int(smooth.sum()),
+    }
+    reasons: dict[str, str] = {}
+    for name, cells, words in (
+        ("rough_rms", rough, f"steeper than {threshold_deg:g} deg"),
+        ("smooth_rms", smooth, f"at most {threshold_deg:g} deg steep"),
+    ):
+        if prediction is None:
+            out[name], reasons[name] = None, "the run never fitted its model: no prediction to score"
+        elif not cells.any():
+            out[name] = None
+            reasons[name] = (
+                f"no planning cell whose true ground (the 90th percentile of its pixel slopes) is {words}"
+            )
+        else:
+            out[name] = rms_error(prediction[cells], truth[cells])
+    return out, reasons
+
+
+def common_error_metrics(
+    *,
+    rms: Sequence[float | None],
+    values: Sequence[float | None],
+    truth: np.ndarray,
+    budget: Mapping[str, float | None],
+    sample_budget: int,
+    total_j: Sequence[float] | None,
+    total_s: Sequence[float] | None,
+    driven_m: Sequence[float],
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """metrics.json's ``rms_over_budget``: the run's error over the budget it had
+    (`spent_against_budget`, `rms_over_budget`, with the prior error of `prior_errors`),
+    and the reasons (dotted keys) of the values that are null.
+
+    Args:
+        rms: (n,) RMS error after each sample (None before the first fit), field units.
+        values: (n,) the value measured at each sample (None: none).
+        truth: (m,) the true field at the planning cells.
+        budget: the run's budgets (``energy_j``, ``time_s``, ``distance_m``; None: none).
+        sample_budget: the samples the run was allowed.
+        total_j, total_s: (n,) cumulative battery energy (J) and mission time (s), or None
+            without the battery's books.
+        driven_m: (n,) cumulative distance driven, m.
+
+    ``prior_rms`` is the prior error in force when the first fit replaced it (the constant
+    at the mean of the samples that fit was made from), or at the run's end when it never fitted.
+    """
+    keys = ["mean_rms", *(f"rms_at_{p:g}_percent" for p in BUDGET_FRACTIONS_PERCENT)]
+    record: dict[str, Any] = {"spent": None, "budget": None, "prior_rms": None}
+    reasons: dict[str, str] = {}
+    axis = spent_against_budget(
+        budget=budget, sample_budget=sample_budget, total_j=total_j, total_s=total_s,
+        driven_m=driven_m, samples=len(rms),
+    )  # fmt: skip
+    prior = prior_errors(values, truth)
+    if not isinstance(prior, str):
+        fits = [i for i, e in enumerate(rms) if e is not None and math.isfinite(e)]
+        # The samples a first fit is made from include its own: the prior just before it.
+        at = fits[0] - 1 if fits else len(rms) - 1
+        record["prior_rms"] = prior[1][at] if at >= 0 else prior[0]
+    else:
+        reasons["rms_over_budget.prior_rms"] = prior
+    why = axis if isinstance(axis, str) else None
+    if why is None:
+        record["spent"], record["budget"] = axis[0], axis[1]
+        if isinstance(prior, str):
+            why = f"no prior error to start from: {prior}"
+    if why is not None:
+        record.update(dict.fromkeys(keys))
+        reasons.update({f"rms_over_budget.{key}": why for key in keys})
+        return record, reasons
+    record.update(rms_over_budget(axis[2], rms, budget=axis[1], prior=prior[1], prior_before=prior[0]))
+    return record, reasons
