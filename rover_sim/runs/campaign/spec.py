@@ -42,6 +42,17 @@ their p-values for multiplicity together (Holm) and marks every other test explo
     terrains = ["craters"]      # optional: terrain groups (default: every one)
     models = ["gp"]             # optional (default: every model)
 
+The conditions a campaign compares its strategies under (a failure cost, a map product,
+hazards on the ground) are ``[[conditions]]``: each repeats every terrain under its run
+options and terrain options, as its own terrains (``LABEL@CONDITION``, grouped as
+``GROUP@CONDITION``), so that strategies are compared within a condition and a primary
+comparison names the condition's group::
+
+    [[conditions]]
+    label = "extraction"
+    options = { stuck_cost_s = 900 }                   # run options (top-level keys)
+    terrain_options = { rock_abundance = 0.05 }        # merged into every terrain's options
+
 `load_campaign` turns the file into `Trial` values, checking every name, option and count
 before anything runs; `select` keeps the ones ``--only`` asks for.
 """
@@ -65,7 +76,9 @@ __all__ = ["FILTER_KEYS", "Trial", "load_campaign", "preflight", "select", "terr
 #: Keys of the campaign file's own structure; its other keys are run options
 #: (`rover_sim.runs.options.campaign_keys`), shared by every trial.
 STRUCTURE_KEYS = {"name", "terrains", "models", "seeds", "strategies", "model_options", "terrain_options",
-                  "primary"}  # fmt: skip
+                  "primary", "conditions"}  # fmt: skip
+#: Keys of a ``[[conditions]]`` entry.
+CONDITION_KEYS = {"label", "options", "terrain_options"}
 #: Keys of a ``[[strategies]]`` entry besides the run options it sets (``horizon``, ``stride``).
 STRATEGY_ENTRY_KEYS = {"name", "options", "label"}
 TERRAIN_KEYS = {"name", "label", "group", "noise_variance", "options"}
@@ -232,6 +245,49 @@ def _primaries(
     return tuple(found)
 
 
+def _under_conditions(
+    terrains: list[tuple[str, str, dict[str, Any], dict[str, Any], str]],
+    conditions: list[dict[str, Any]],
+    path: Path,
+) -> list[tuple[str, str, dict[str, Any], dict[str, Any], str]]:
+    """Every terrain entry repeated under each condition: labelled ``LABEL@CONDITION`` and
+    grouped ``GROUP@CONDITION``, with the condition's run options under the entry's own and
+    its terrain options over the entry's."""
+    shared_options = campaign_keys("top")
+    expanded, seen = [], set()
+    for condition in conditions:
+        extra = sorted(set(condition) - CONDITION_KEYS)
+        if extra:
+            raise UserError(
+                f"{path}: unknown condition key {extra[0]!r}; accepted: {', '.join(sorted(CONDITION_KEYS))}"
+            )
+        label = condition.get("label")
+        if not isinstance(label, str) or not re.fullmatch(r"[A-Za-z0-9._-]+", label):
+            raise UserError(
+                f"{path}: every [[conditions]] entry needs a label of letters, digits, '.', '_' or '-', "
+                f"got {label!r}"
+            )
+        if label in seen:
+            raise UserError(f"{path}: two conditions are both labelled {label!r}")
+        seen.add(label)
+        where = f"{path}: condition {label!r}"
+        options, terrain_options = condition.get("options", {}), condition.get("terrain_options", {})
+        for key, value in (("options", options), ("terrain_options", terrain_options)):
+            if not isinstance(value, dict):
+                raise UserError(f"{where}: {key!r} must be a table, got {value!r}")
+        unknown = sorted(set(options) - set(shared_options))
+        if unknown:
+            raise UserError(
+                f"{where}: {unknown[0]!r} is not a run option a campaign sets; accepted: "
+                f"{', '.join(sorted(shared_options))}"
+            )
+        settings = {key: campaign_value(shared_options[key], value, where) for key, value in options.items()}
+        for entry_label, name, entry_options, entry_settings, group in terrains:
+            expanded.append((f"{entry_label}@{label}", name, {**entry_options, **terrain_options},
+                             {**settings, **entry_settings}, f"{group}@{label}"))  # fmt: skip
+    return expanded
+
+
 def load_campaign(path: str | Path) -> list[Trial]:
     """The trials a campaign file describes, in a fixed order.
 
@@ -253,6 +309,8 @@ def load_campaign(path: str | Path) -> list[Trial]:
     if unknown:
         raise UserError(f"{path}: unknown key {unknown[0]!r}; accepted: {', '.join(sorted(top_keys))}")
     terrains = [_terrain_entry(entry, path) for entry in _list(document, "terrains", (str, dict), path)]
+    if "conditions" in document:
+        terrains = _under_conditions(terrains, _list(document, "conditions", dict, path), path)
     if len({label for label, *_ in terrains}) != len(terrains):
         raise UserError(f"{path}: two terrains share a label; give one a 'label'")
     terrain_groups = list(dict.fromkeys(group for *_, group in terrains))
