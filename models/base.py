@@ -36,6 +36,17 @@ class Model(ABC):
         The variance is that of the latent function (no measurement noise), >= 0.
         """
 
+    def predict_covariance(self, X: np.ndarray) -> np.ndarray | None:
+        """The joint predictive covariance of the latent function at (m, d) float64 inputs:
+        an (m, m) float64 symmetric positive semi-definite matrix whose diagonal is the
+        variance `predict` gives at the same inputs (no measurement noise).
+
+        Optional: None (the default) means this model cannot say, and whoever asked makes
+        do with the variance alone. The episode asks only for a strategy that wants it
+        (``wants_covariance``), so a model that gives it costs nothing otherwise.
+        """
+        return None
+
     def options(self) -> dict[str, object]:
         """The options that define this model, for run records."""
         return {}

@@ -586,13 +586,38 @@ class BNNModel(Model):
         i.e. of the latent function under dropout; no noise term is added. The same
         weights and inputs always give the same result (the MC stream restarts per call).
         """
+        samples = self._passes(X, warn_stacklevel=3)  # warns to the caller of predict
+        if samples.shape[0] == 1:  # without dropout every pass is the same
+            return samples[0], np.zeros(samples.shape[1])
+        return samples.mean(axis=0), samples.var(axis=0)
+
+    def predict_covariance(self, X: np.ndarray) -> np.ndarray:
+        """The empirical (ddof 0) covariance of the ``mc_samples`` passes at (m, d) inputs:
+        (m, m) float64, symmetric positive semi-definite, its diagonal the variance of
+        `predict` bit for bit (the same passes: the MC stream restarts per call). Gal and
+        Ghahramani 2016, "Dropout as a Bayesian Approximation" (ICML), take the passes'
+        moments as the predictive moments; this is their second moment across inputs."""
+        samples = self._passes(X, warn_stacklevel=3)
+        m = samples.shape[1]
+        if samples.shape[0] == 1:
+            return np.zeros((m, m))
+        centred = samples - samples.mean(axis=0)
+        covariance = centred.T @ centred / samples.shape[0]
+        covariance = 0.5 * (covariance + covariance.T)
+        np.fill_diagonal(covariance, samples.var(axis=0))
+        return covariance
+
+    def _passes(self, X: np.ndarray, *, warn_stacklevel: int) -> np.ndarray:
+        """The Monte Carlo outputs at (m, d) inputs: (mc_samples, m) float64, or (1, m) for
+        the one pass of a network without dropout. A numerical mode not in force is
+        reported ``warn_stacklevel`` frames up."""
         if self._layout is None or self._params is None:
             raise ModelError("predict called before fit")
         X = as_inputs(X, "prediction", self._layout.sizes[0])
         m = X.shape[0]
         if m == 0:
-            return np.zeros(0), np.zeros(0)
-        numerics.warn_if_not_in_force(stacklevel=2)  # the caller of predict
+            return np.zeros((1 if self.dropout == 0.0 else self.mc_samples, 0))
+        numerics.warn_if_not_in_force(stacklevel=warn_stacklevel)
         blocks = self._layout.blocks(self._params)
         inputs = _with_bias_row(X.shape[1], m, 1.0, torch.from_numpy(X).to(_DTYPE).t())
         p = self.dropout
@@ -600,9 +625,8 @@ class BNNModel(Model):
             # The first layer sees the same inputs in every pass: compute it once.
             first = torch.mm(blocks[0], inputs).sigmoid_()
             if p == 0.0:
-                # Without dropout every pass is the same: one pass, zero variance.
                 mean = _MonteCarlo(first, blocks[1:], 1, 0.0)(None)[0]
-                return mean.numpy().astype(np.float64), np.zeros(m)
+                return mean.numpy().astype(np.float64)[None, :]
             generator = torch.Generator().manual_seed(self._predict_seed)
             outputs = torch.empty(self.mc_samples, m, dtype=_DTYPE)
             chunk = min(self.mc_samples, max(1, _CHUNK_ELEMENTS // (m * max(self.hidden))))
@@ -611,8 +635,7 @@ class BNNModel(Model):
                 if self.mc_samples - start < chunk:  # the last, shorter block
                     passes = _MonteCarlo(first, blocks[1:], self.mc_samples - start, p)
                 outputs[start : start + passes.passes] = passes(generator)
-        samples = outputs.numpy().astype(np.float64)
-        return samples.mean(axis=0), samples.var(axis=0)
+        return outputs.numpy().astype(np.float64)
 
 
 def _train_side_by_side(

@@ -229,12 +229,33 @@ class _Posterior:
         self.train = torch.from_numpy(X) * self.scale
 
     def __call__(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean, variance, _, _ = self._parts(X)
+        return mean.numpy().copy(), variance.numpy().copy()
+
+    def _parts(self, X: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(m,) mean, (m,) variance, the scaled test inputs (m, d) and L⁻¹ K(train, test) (n, m)."""
         test = torch.from_numpy(X) * self.scale
         cross = self.outputscale * torch.exp(-0.5 * torch.cdist(test, self.train).pow(2))  # (m, n)
         mean = self.mean + (cross @ self.alpha).squeeze(1)
         half = torch.linalg.solve_triangular(self.factor, cross.T, upper=False)
         variance = (self.outputscale - half.pow(2).sum(0)).clamp_min(0.0)
-        return mean.numpy().copy(), variance.numpy().copy()
+        return mean, variance, test, half
+
+    def covariance(self, X: np.ndarray) -> np.ndarray:
+        """(m, m) posterior covariance K(X, X) - K(X, train) K⁻¹ K(train, X) (Rasmussen and
+        Williams 2006, "Gaussian Processes for Machine Learning", Eq. 2.24), its diagonal
+        the variance of `__call__` bit for bit."""
+        _, variance, test, half = self._parts(X)
+        prior = self.outputscale * torch.exp(-0.5 * torch.cdist(test, test).pow(2))
+        return _symmetric_with_diagonal(prior - half.T @ half, variance)
+
+
+def _symmetric_with_diagonal(covariance: torch.Tensor, variance: torch.Tensor) -> np.ndarray:
+    """(m, m) float64: ``covariance`` made exactly symmetric, with ``variance`` (m,) on its
+    diagonal (round-off leaves the two products a few ulp apart)."""
+    symmetric = 0.5 * (covariance + covariance.T)
+    symmetric.diagonal().copy_(variance)
+    return symmetric.numpy().astype(np.float64, copy=True)
 
 
 class GPModel(Model):
@@ -422,6 +443,23 @@ class GPModel(Model):
         fit = self.last_evaluations * evaluation + n**3 / 3
         predict = (2 * d + 22) * m * n + m * n**2
         return fit + predict
+
+    def predict_covariance(self, X: np.ndarray) -> np.ndarray:
+        """The exact joint posterior covariance of the latent function at (m, d) inputs:
+        (m, m) float64, symmetric, its diagonal the variance of `predict` (see
+        `Model.predict_covariance`)."""
+        if self._model is None or self._d is None:
+            raise ModelError("predict_covariance called before fit")
+        X = as_inputs(X, "prediction", self._d)
+        if X.shape[0] == 0:
+            return np.zeros((0, 0))
+        if isinstance(self._model, _Posterior):
+            return self._model.covariance(X)
+        with torch.no_grad(), _numerics(self.last_jitter):
+            posterior = self._model(torch.from_numpy(X))
+            covariance = posterior.covariance_matrix.to(torch.float64)
+            variance = posterior.variance.clamp_min(0.0).to(torch.float64)
+        return _symmetric_with_diagonal(covariance, variance)
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and latent variance (no noise term) at (m, d) inputs.

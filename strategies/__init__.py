@@ -36,6 +36,13 @@ BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
         "(options: horizon, cost_weight, risk_limit, slip_limit, max_slope_deg)",
         {"label": "cost-aware"},
     ),
+    "info_per_joule": (
+        "strategies.info_per_joule:InfoPerJoule",
+        "expected fall of the integrated variance per expected joule (failures priced), in a "
+        "safe set grown from legs driven safely, energy kept for a few more samples "
+        "(options: horizon, risk_threshold, confidence, reserve_samples, max_slope_deg)",
+        {"label": "info/J"},
+    ),
 }
 
 __all__ = ["BUILTINS", "Grid", "Observation", "Strategy", "StrategyError"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -218,6 +219,12 @@ class Observation:
         cost_prior: what legs are expected to cost on this rover and soil
             (`LegCostPrior`), or None (grid mode).
         failure_cost: what a failed leg costs beyond itself (`FailureCost`).
+        covariance: (m, m) the model's joint predictive covariance on the grid (diagonal:
+            ``variance``), only for a strategy that asks for it (its class attribute
+            ``wants_covariance``) and a model that can give it; else None.
+        noise_variance: the variance of the measurement noise (a run setting, the
+            instrument's stated noise), in the science's units squared; None where the run
+            does not say.
     """
 
     grid: Grid
@@ -235,6 +242,8 @@ class Observation:
     budget_left: BudgetLeft = BudgetLeft()
     cost_prior: LegCostPrior | None = None
     failure_cost: FailureCost = FailureCost()
+    covariance: np.ndarray | None = None
+    noise_variance: float | None = None
 
     @property
     def sampled_mask(self) -> np.ndarray:
@@ -262,7 +271,14 @@ class Strategy(ABC):
 
     The first proposal is the first sample's location. Strategies take their options as
     keyword arguments; all randomness comes from the generator given to ``reset``.
+
+    A strategy whose class sets ``wants_covariance = True`` gets the model's joint
+    covariance on the grid in `Observation.covariance` (where the model can give it); the
+    others do not pay for it.
     """
+
+    #: Whether `Observation.covariance` should be computed for this strategy.
+    wants_covariance: ClassVar[bool] = False
 
     def reset(self, grid: Grid, start_xy_m: np.ndarray, rng: np.random.Generator) -> None:
         """Start a run on ``grid`` with the rover at ``start_xy_m`` (2,)."""

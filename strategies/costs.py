@@ -212,6 +212,16 @@ class FailureModel:
             (FAILURE_PRIOR_LEGS * prior + self._failed[band]) / (FAILURE_PRIOR_LEGS + self._driven[band])
         )
 
+    def posterior(self, slope_deg: float) -> tuple[float, float]:
+        """The Beta(a, b) posterior of the chance that a leg crossing ``slope_deg`` of
+        roughness fails, whose mean is `probability`: the prior's `FAILURE_PRIOR_LEGS`
+        pseudo-legs plus the legs driven in its band (a, failures; b, legs that did not fail)."""
+        band = self._band(slope_deg)
+        driven = self._driven.get(band, 0)
+        prior = self.prior((band + 0.5) * FAILURE_BAND_DEG) if driven else self.prior(slope_deg)
+        failed = self._failed.get(band, 0)
+        return FAILURE_PRIOR_LEGS * prior + failed, FAILURE_PRIOR_LEGS * (1.0 - prior) + driven - failed
+
     @staticmethod
     def _band(slope_deg: float) -> int:
         return int(np.floor(slope_deg / FAILURE_BAND_DEG)) if np.isfinite(slope_deg) else -1

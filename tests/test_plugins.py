@@ -221,7 +221,7 @@ def test_register_makes_a_name_that_lists_and_resolves():
             register("strategy", "snake", _Zigzag)
         with pytest.raises(
             UserError,
-            match="unknown strategy .zig.; expected one of active, cost_aware, snake, spiral, variance_per_cost, zigzag-test or module:Class",
+            match="unknown strategy .zig.; expected one of active, cost_aware, info_per_joule, snake, spiral, variance_per_cost, zigzag-test or module:Class",
         ):
             make_strategy("zig")
     finally:

@@ -18,6 +18,7 @@ STRATEGY_CASES = (
     + [("active", {"horizon": h}) for h in HORIZON_RADIUS_CELLS]
     + [("variance_per_cost", {}), ("variance_per_cost", {"horizon": "local"})]
     + [("cost_aware", {}), ("cost_aware", {"horizon": "nn", "cost_weight": 2.0})]
+    + [("info_per_joule", {}), ("info_per_joule", {"horizon": "global", "reserve_samples": 1})]
 )
 
 

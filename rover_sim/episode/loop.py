@@ -299,6 +299,14 @@ def _leg_of(sample_xy_m: np.ndarray, start_xy_m: np.ndarray, planned_xy_m: np.nd
     )
 
 
+def _covariance_of(model: Model, X: np.ndarray) -> np.ndarray | None:
+    """The model's (m, m) joint covariance at (m, d) inputs, or None where it cannot say (a
+    plugin model need only fit and predict)."""
+    method = getattr(model, "predict_covariance", None)
+    covariance = method(X) if callable(method) else None
+    return None if covariance is None else np.asarray(covariance, dtype=np.float64)
+
+
 def _validated_waypoint(raw: object, terrain: Terrain) -> tuple[np.ndarray | None, str | None]:
     """The waypoint as a (2,) array, or None and the reason it cannot be used."""
     try:
@@ -409,6 +417,12 @@ class Episode:
         self.mean: np.ndarray | None = None
         self.variance: np.ndarray | None = None
         self._model_grid = terrain.grid_xy_m / terrain.metres_per_unit
+        self._noise_variance = float(noise_variance)
+        #: Whether the model's joint covariance on the grid is computed after each fit (for
+        #: a strategy that asks, `reset_strategy`), and the latest one (None: not asked, or
+        #: the model cannot give it). It is not timed with the prediction, nor charged.
+        self.wants_covariance = False
+        self.covariance: np.ndarray | None = None
         self._stopped = False
         self._result: EpisodeResult | None = None
         mover.reset(terrain, self.start_xy_m.copy())
@@ -441,6 +455,8 @@ class Episode:
             legs=tuple(self.legs),
             budget_left=BudgetLeft(**self.ledger.left()),
             cost_prior=self.cost_prior,
+            covariance=None if self.covariance is None else self.covariance.copy(),
+            noise_variance=self._noise_variance,
         )
 
     def step(self, proposal: object, *, unusable: str | None = None) -> Sample:
@@ -509,6 +525,8 @@ class Episode:
             self.mean, self.variance = model.predict(self._model_grid)
             self.fit_seconds.append(seconds)
             self.predict_seconds.append(time.perf_counter() - toc)
+            if self.wants_covariance:
+                self.covariance = _covariance_of(model, self._model_grid)
             # A plugin model need only fit and predict; one without work_flop is not charged.
             work = getattr(model, "work_flop", None)
             flop = work(len(y), len(self._model_grid)) if callable(work) else None
@@ -549,6 +567,7 @@ class Episode:
 
     def reset_strategy(self, strategy: Strategy) -> None:
         """Reset ``strategy`` for this episode: its grid, start and the seed's generator."""
+        self.wants_covariance = self.wants_covariance or bool(getattr(strategy, "wants_covariance", False))
         strategy.reset(self.grid, self.start_xy_m.copy(), self.strategy_rng)
 
     def play(self, strategy: Strategy) -> None:

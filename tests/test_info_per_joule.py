@@ -1,0 +1,343 @@
+"""The learner that prices risk in joules (`strategies.info_per_joule`), and the joint
+covariance that the models give it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.bnn import BNNModel
+from models.gp import GPModel
+from rover_sim.episode import Episode, grid_of, run_episode
+from rover_sim.sim.costs import leg_cost_prior
+from rover_sim.sim.rover import MGRU3
+from rover_sim.sim.soil import LUNAR_REGOLITH
+from strategies.active import ActiveLearner
+from strategies.base import BudgetLeft, Leg, Observation, StrategyError, TerrainView
+from strategies.costs import FailureModel
+from strategies.info_per_joule import (
+    InfoPerJoule,
+    cells_along,
+    expected_information,
+    failure_upper_bound,
+    stop_cell,
+    variance_reduction,
+)
+from tests.conftest import NearestNeighbourModel
+
+NO_BUDGET = BudgetLeft()
+
+# -- the information term ------------------------------------------------------------------
+
+
+def _se(a: np.ndarray, b: np.ndarray, length: float = 0.4) -> np.ndarray:
+    return np.exp(-np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2) / (2 * length**2))
+
+
+def _posterior(grid: np.ndarray, train: np.ndarray, noise: float) -> np.ndarray:
+    """The GP posterior covariance on ``grid`` after noisy measurements at ``train``, by a
+    direct solve (nothing shared with the code under test)."""
+    gram = _se(train, train) + noise * np.eye(len(train))
+    cross = _se(grid, train)
+    return _se(grid, grid) - cross @ np.linalg.solve(gram, cross.T)
+
+
+def test_information_is_the_fall_of_the_integrated_variance_after_a_refit() -> None:
+    rng = np.random.default_rng(0)
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 5), np.linspace(-1, 1, 4)), axis=-1).reshape(-1, 2)
+    train = rng.uniform(-1, 1, size=(6, 2))
+    noise = 0.02
+    before = _posterior(grid, train, noise)
+    reduction = variance_reduction(before, noise)
+    for j in range(len(grid)):
+        after = _posterior(grid, np.vstack([train, grid[j]]), noise)
+        np.testing.assert_allclose(reduction[j], np.trace(before) - np.trace(after), rtol=1e-8, atol=1e-12)
+
+
+def test_a_failing_leg_brings_its_information_at_its_stop() -> None:
+    gain = np.array([0.1, 0.2, 5.0, 0.4])
+    targets, stops = np.array([2, 3]), np.array([1, 3])
+    sure_to_fail = expected_information(gain, targets, stops, np.array([1.0, 1.0]), 0.0)
+    np.testing.assert_allclose(sure_to_fail, [0.2, 0.4])  # not the target's 5.0
+    half = expected_information(gain, targets, stops, np.array([0.5, 0.0]), 0.0)
+    np.testing.assert_allclose(half, [0.5 * 5.0 + 0.5 * 0.2, 0.4])
+    # A tip-over that ends the mission brings nothing.
+    np.testing.assert_allclose(
+        expected_information(gain, targets, stops, np.array([1.0, 0.0]), 1.0), [0.0, 0.4]
+    )
+
+
+def test_a_failing_leg_stops_in_the_cell_before_the_roughest_it_crosses(small_parabola) -> None:
+    grid = grid_of(small_parabola)
+    lookup = grid.index_of_cells()
+    rough = np.zeros(grid.size)
+    rough[lookup[(4, 6)]] = 40.0
+    view = TerrainView(np.zeros(grid.size), np.zeros(grid.size), np.zeros(grid.size), rough)
+    crossed = cells_along(grid, grid.xy_m[lookup[(4, 3)]], grid.xy_m[lookup[(4, 8)]])
+    assert [tuple(grid.cells[c]) for c in crossed] == [(4, c) for c in range(3, 9)]
+    assert stop_cell(view, crossed) == lookup[(4, 5)]
+    # A hazard where the leg starts stops it there.
+    rough[lookup[(4, 3)]] = 50.0
+    assert stop_cell(view, crossed) == lookup[(4, 3)]
+
+
+def test_the_learner_counts_a_failing_legs_information_at_its_stop(small_parabola) -> None:
+    """Two one-cell legs: east onto a hazard where the most variance is, which stops the
+    rover in its own cell; west toward less. Counted at the stop, east is worth little."""
+    grid = grid_of(small_parabola)
+    lookup = grid.index_of_cells()
+    here = lookup[(4, 4)]
+    east, west = lookup[(4, 5)], lookup[(4, 3)]
+    rough = np.zeros(grid.size)
+    rough[east] = 60.0
+    view = TerrainView(np.zeros(grid.size), np.zeros(grid.size), np.zeros(grid.size), rough)
+    variance = np.full(grid.size, 1e-6)
+    variance[east], variance[west] = 1.0, 0.3
+    covariance = np.diag(variance)
+    observation = _observation(grid, variance, view, here=here, covariance=covariance)
+    strategy = InfoPerJoule(horizon="local", risk_threshold=1.0, hedge=0.0, max_slope_deg=20.0)
+    strategy.reset(grid, grid.xy_m[here], np.random.default_rng(0))
+    assert grid.nearest(strategy.propose(observation)) == west
+
+
+# -- the safe set --------------------------------------------------------------------------
+
+
+def _observation(grid, variance, view, *, here, legs=(), planned=None, prior=None, left=NO_BUDGET,
+                 covariance=None):  # type: ignore[no-untyped-def]  # fmt: skip
+    sampled = [here] if not legs else [grid.nearest(leg.end_xy_m) for leg in legs]
+    planned_xy = grid.xy_m[sampled] if planned is None else planned
+    return Observation(
+        grid=grid,
+        step=max(len(legs), 1),
+        position_xy_m=grid.xy_m[here],
+        sampled_xy_m=grid.xy_m[sampled],
+        planned_xy_m=planned_xy,
+        sampled_values=np.linspace(0.0, 1.0, len(sampled)),
+        sampled_cells=np.array(sampled),
+        mean=np.zeros(grid.size),
+        variance=variance,
+        terrain=view,
+        legs=tuple(legs),
+        budget_left=left,
+        cost_prior=prior,
+        covariance=covariance,
+        noise_variance=0.0,
+    )
+
+
+def _leg(grid, start: int, end: int, fault: str | None = None) -> Leg:  # type: ignore[no-untyped-def]
+    distance = float(np.linalg.norm(grid.xy_m[end] - grid.xy_m[start]))
+    return Leg(
+        grid.xy_m[start], grid.xy_m[end], distance, distance, None, None, None, None, fault, fault is None
+    )
+
+
+def test_the_safe_set_admits_no_leg_above_the_threshold_and_grows_only_from_safe_legs(small_parabola) -> None:
+    grid = grid_of(small_parabola)
+    lookup = grid.index_of_cells()
+    rough = np.random.default_rng(1).uniform(0.0, 30.0, grid.size)
+    view = TerrainView(np.zeros(grid.size), np.zeros(grid.size), np.zeros(grid.size), rough)
+    start = lookup[(4, 4)]
+    strategy = InfoPerJoule(risk_threshold=0.3, max_slope_deg=20.0)
+    strategy.reset(grid, grid.xy_m[start], np.random.default_rng(0))
+    path = [start, lookup[(4, 5)], lookup[(5, 5)], lookup[(5, 6)]]
+    legs = [_leg(grid, a, b) for a, b in zip(path[:-1], path[1:], strict=True)]
+    observation = _observation(grid, np.ones(grid.size), view, here=path[-1], legs=legs)
+    failures = strategy._failure_model(observation, strategy._cost_model(observation))
+    known = strategy.known_safe(observation)
+    assert set(np.flatnonzero(known)) == set(path)
+    safe = strategy.safe_set(observation, failures)
+    assert safe[known].all()
+    neighbours = strategy._neighbours_of(grid)
+    for cell in np.flatnonzero(safe & ~known):
+        bounds = [
+            failure_upper_bound(failures, max(rough[cell], rough[k]), strategy.confidence)
+            for k in neighbours[cell]
+            if known[k]
+        ]
+        assert bounds and min(bounds) <= 0.3, "a cell joined the safe set without a safe leg to it"
+    # Every admissible leg from here has its bound within the threshold and crosses safe cells.
+    cells = np.arange(grid.size)
+    bound, _, _, admissible = strategy._legs(observation, cells, failures, safe)
+    assert admissible.any() and (~admissible).any()
+    assert np.all(bound[admissible] <= 0.3)
+    here = grid.nearest(observation.position_xy_m)
+    for cell in cells[admissible]:
+        crossed = cells_along(grid, observation.position_xy_m, grid.xy_m[cell])
+        assert safe[crossed[crossed != here]].all()
+    # A failed leg adds nothing to the known-safe ground and keeps its surroundings out.
+    failed = [*legs, _leg(grid, path[-1], lookup[(6, 7)], fault="stuck")]
+    after = _observation(grid, np.ones(grid.size), view, here=path[-1], legs=failed)
+    assert np.array_equal(strategy.known_safe(after), known)
+    failures_after = strategy._failure_model(after, strategy._cost_model(after))
+    safe_after = strategy.safe_set(after, failures_after)
+    near = np.linalg.norm(grid.xy_m - grid.xy_m[lookup[(6, 7)]], axis=1) <= grid.spacing_m + 1e-9
+    assert not np.any(safe_after & near & ~known)
+
+
+def test_the_learner_never_leaves_the_safe_set_while_it_holds_an_open_cell(small_parabola) -> None:
+    grid = grid_of(small_parabola)
+    rough = np.random.default_rng(2).uniform(0.0, 30.0, grid.size)
+    view = TerrainView(np.zeros(grid.size), np.zeros(grid.size), np.zeros(grid.size), rough)
+    here = grid.index_of_cells()[(4, 4)]
+    rough[here] = 0.0
+    strategy = InfoPerJoule(horizon="global", risk_threshold=0.3, max_slope_deg=20.0)
+    strategy.reset(grid, grid.xy_m[here], np.random.default_rng(0))
+    observation = _observation(grid, np.ones(grid.size), view, here=here)
+    failures = strategy._failure_model(observation, strategy._cost_model(observation))
+    safe = strategy.safe_set(observation, failures)
+    choice = grid.nearest(strategy.propose(observation))
+    assert safe[choice] and strategy.last_choice == "safe"
+    assert failure_upper_bound(failures, max(rough[here], rough[choice]), 2.0) <= 0.3
+
+
+def test_the_failure_bound_is_above_the_posterior_mean_and_shrinks_with_legs() -> None:
+    model = FailureModel(20.0)
+    assert model.posterior(5.0)[0] / sum(model.posterior(5.0)) == pytest.approx(model.probability(5.0))
+    before = failure_upper_bound(model, 5.0, 2.0)
+    assert before > model.probability(5.0)
+    model.update([5.0] * 10, [False] * 10)
+    assert model.posterior(5.0)[0] / sum(model.posterior(5.0)) == pytest.approx(model.probability(5.0))
+    assert failure_upper_bound(model, 5.0, 2.0) < before
+    assert failure_upper_bound(model, 5.0, 0.0) == pytest.approx(model.probability(5.0))
+
+
+# -- the receding horizon ------------------------------------------------------------------
+
+
+def test_the_reserve_refuses_a_leg_that_would_leave_too_little(small_parabola) -> None:
+    grid = grid_of(small_parabola)
+    lookup = grid.index_of_cells()
+    here, far, near = lookup[(4, 4)], lookup[(5, 5)], lookup[(3, 4)]  # a diagonal leg costs more
+    flat = np.zeros(grid.size)
+    view = TerrainView(flat, flat, flat, flat)
+    prior = leg_cost_prior(MGRU3, LUNAR_REGOLITH, gravity_m_s2=1.62, speed_m_s=0.2)
+    variance = np.full(grid.size, 1e-6)
+    variance[far], variance[near] = 10.0, 1.0
+    covariance = np.diag(variance)
+
+    def choose(reserve_samples: int, left_j: float) -> int:
+        strategy = InfoPerJoule(horizon="local", reserve_samples=reserve_samples, hedge=0.0)
+        strategy.reset(grid, grid.xy_m[here], np.random.default_rng(0))
+        observation = _observation(
+            grid,
+            variance,
+            view,
+            here=here,
+            prior=prior,
+            left=BudgetLeft(energy_j=left_j),
+            covariance=covariance,
+        )
+        return grid.nearest(strategy.propose(observation))
+
+    probe = InfoPerJoule(horizon="local")
+    probe.reset(grid, grid.xy_m[here], np.random.default_rng(0))
+    observation = _observation(grid, variance, view, here=here, prior=prior, covariance=covariance)
+    costs = probe._cost_model(observation)
+    far_j = probe._leg_energy(observation, costs, grid.xy_m[here], grid.xy_m[far])
+    reserve_j = 2 * probe.cheapest_sample(observation, costs, far)
+    near_j = probe._leg_energy(observation, costs, grid.xy_m[here], grid.xy_m[near])
+    near_total = near_j + 2 * probe.cheapest_sample(observation, costs, near)
+    left = 0.5 * (near_total + far_j + reserve_j)
+    # Enough for the far leg, not for two more samples after it; enough for both after the near one.
+    assert far_j < left < far_j + reserve_j and near_total < left
+    assert choose(1, left) == far  # without a reserve the far cell's information wins
+    assert choose(3, left) == near
+    assert choose(3, 10 * (far_j + reserve_j)) == far  # plenty left: the reserve is no constraint
+
+
+# -- options -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "accepted"),
+    [
+        ("risk_threshold", 0.0, "(0, 1]"),
+        ("risk_threshold", 1.5, "(0, 1]"),
+        ("confidence", -1.0, "[0, inf)"),
+        ("confidence", math.inf, "[0, inf)"),
+        ("reserve_samples", 0, ">= 1"),
+        ("reserve_samples", 2.5, ">= 1"),
+        ("max_slope_deg", 0.0, "(0, inf]"),
+        ("hedge", 2.0, "[0, 1]"),
+        ("hedge", "much", "[0, 1]"),
+        ("horizon", "far", "nn, local, global"),
+    ],
+)
+def test_bad_options_are_refused_naming_value_and_range(option: str, value: object, accepted: str) -> None:
+    with pytest.raises(StrategyError) as error:
+        InfoPerJoule(**{option: value})  # type: ignore[arg-type]
+    assert option in str(error.value) or "horizon" in str(error.value)
+    assert repr(value) in str(error.value)
+    assert accepted in str(error.value)
+
+
+# -- the covariance through the episode, and the models' covariance --------------------------
+
+
+def test_the_episode_gives_the_covariance_only_to_a_strategy_that_asks(small_parabola) -> None:
+    seen: dict[str, list[object]] = {}
+
+    class Watching:
+        def __init__(self, strategy, name):  # type: ignore[no-untyped-def]
+            self.strategy, self.name = strategy, name
+            self.wants_covariance = strategy.wants_covariance
+
+        def reset(self, grid, start, rng):  # type: ignore[no-untyped-def]
+            self.strategy.reset(grid, start, rng)
+
+        def propose(self, observation):  # type: ignore[no-untyped-def]
+            seen.setdefault(self.name, []).append(observation.covariance)
+            return self.strategy.propose(observation)
+
+    for name, strategy in (("info", InfoPerJoule()), ("active", ActiveLearner())):
+        episode = Episode(small_parabola, GPModel(), seed=0, samples=14, noise_variance=0.01)
+        episode.play(Watching(strategy, name))  # type: ignore[arg-type]
+    assert all(c is None for c in seen["active"])
+    fitted = [c for c in seen["info"] if c is not None]
+    assert len(fitted) == 4 and fitted[0].shape == (small_parabola.num_cells,) * 2
+
+
+def test_without_a_models_covariance_the_learner_says_it_approximates(small_parabola) -> None:
+    strategy = InfoPerJoule()
+    result = run_episode(small_parabola, NearestNeighbourModel(), strategy, seed=0, samples=20)
+    assert len({s.cell for s in result.samples}) == 20
+    assert strategy.last_information == "approximate"
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        lambda: GPModel(),
+        lambda: GPModel(optimizer="adam", iterations=30),
+        lambda: BNNModel(iterations=200, mc_samples=100),
+    ],
+    ids=["gp", "gp-adam", "bnn"],
+)
+def test_the_models_covariance_is_symmetric_psd_with_the_variance_on_its_diagonal(model) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, size=(15, 2))
+    fitted = model()
+    fitted.fit(X, np.sum(X**2, axis=1) + 0.05 * rng.standard_normal(15))
+    test = np.stack(np.meshgrid(np.linspace(-1.2, 1.2, 6), np.linspace(-1, 1, 5)), axis=-1).reshape(-1, 2)
+    covariance = fitted.predict_covariance(test)
+    _, variance = fitted.predict(test)
+    assert covariance.shape == (30, 30) and covariance.dtype == np.float64
+    np.testing.assert_array_equal(covariance, covariance.T)
+    np.testing.assert_array_equal(np.diag(covariance), variance)
+    assert np.linalg.eigvalsh(covariance).min() >= -1e-9 * max(1.0, float(variance.max()))
+    assert np.abs(covariance - np.diag(variance)).max() > 0  # a joint covariance, not a diagonal
+    assert fitted.predict_covariance(test[:0]).shape == (0, 0)
+
+
+@pytest.mark.parametrize("name", ["gp", "bnn"])
+def test_the_learner_runs_with_each_model_in_grid_mode(small_parabola, name: str) -> None:
+    model = GPModel() if name == "gp" else BNNModel(iterations=200, mc_samples=100)
+    strategy = InfoPerJoule()
+    result = run_episode(small_parabola, model, strategy, seed=2, samples=16, noise_variance=0.01)
+    assert len({s.cell for s in result.samples}) == 16
+    assert strategy.last_information == "covariance"
+    assert result.rms[-1] is not None and np.isfinite(result.rms[-1])
