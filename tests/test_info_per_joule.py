@@ -293,12 +293,21 @@ def test_the_episode_gives_the_covariance_only_to_a_strategy_that_asks(small_par
             seen.setdefault(self.name, []).append(observation.covariance)
             return self.strategy.propose(observation)
 
+    flop = {}
+    m = small_parabola.num_cells
     for name, strategy in (("info", InfoPerJoule()), ("active", ActiveLearner())):
-        episode = Episode(small_parabola, GPModel(), seed=0, samples=14, noise_variance=0.01)
+        model = GPModel()
+        episode = Episode(small_parabola, model, seed=0, samples=14, noise_variance=0.01)
         episode.play(Watching(strategy, name))  # type: ignore[arg-type]
+        one_prediction = model.work_flop(14, m) - model.work_flop(14, 0)
+        flop[name] = (episode.samples[-1].compute_flop, model.work_flop(14, m), one_prediction)
     assert all(c is None for c in seen["active"])
     fitted = [c for c in seen["info"] if c is not None]
-    assert len(fitted) == 4 and fitted[0].shape == (small_parabola.num_cells,) * 2
+    assert len(fitted) == 4 and fitted[0].shape == (m, m)
+    # The covariance is charged as one more prediction on the grid.
+    charged, fit_and_predict, one_prediction = flop["info"]
+    assert charged == pytest.approx(fit_and_predict + one_prediction)
+    assert flop["active"][0] == pytest.approx(flop["active"][1])
 
 
 def test_without_a_models_covariance_the_learner_says_it_approximates(small_parabola) -> None:

@@ -363,6 +363,9 @@ class Episode:
             ``predict_seconds`` and ``legs`` are aligned with them.
         observation: what the next waypoint is chosen from, or None once the run is over.
         ended_by: what ended the run ("samples" or a budget; see `EpisodeResult`).
+        wants_covariance: whether the model's joint covariance on the grid is computed
+            after each fit and handed over in `Observation.covariance`: set by
+            `reset_strategy` for a strategy that asks (``wants_covariance``), else False.
     """
 
     def __init__(
@@ -418,9 +421,8 @@ class Episode:
         self.variance: np.ndarray | None = None
         self._model_grid = terrain.grid_xy_m / terrain.metres_per_unit
         self._noise_variance = float(noise_variance)
-        #: Whether the model's joint covariance on the grid is computed after each fit (for
-        #: a strategy that asks, `reset_strategy`), and the latest one (None: not asked, or
-        #: the model cannot give it). It is not timed with the prediction, nor charged.
+        # The latest joint covariance (None: not asked for, or the model cannot give it);
+        # not timed with the prediction, but charged as one more (see `step`).
         self.wants_covariance = False
         self.covariance: np.ndarray | None = None
         self._stopped = False
@@ -525,11 +527,16 @@ class Episode:
             self.mean, self.variance = model.predict(self._model_grid)
             self.fit_seconds.append(seconds)
             self.predict_seconds.append(time.perf_counter() - toc)
-            if self.wants_covariance:
-                self.covariance = _covariance_of(model, self._model_grid)
             # A plugin model need only fit and predict; one without work_flop is not charged.
             work = getattr(model, "work_flop", None)
             flop = work(len(y), len(self._model_grid)) if callable(work) else None
+            if self.wants_covariance:
+                self.covariance = _covariance_of(model, self._model_grid)
+                if self.covariance is not None and flop is not None:
+                    # Charged as one more prediction on the grid: the GP's covariance costs
+                    # about what its variance does (m n² against m² n), the BNN's repeats
+                    # its passes.
+                    flop += work(len(y), len(self._model_grid)) - work(len(y), 0)
             self._flop_unreported = self._flop_unreported or flop is None
             sample_flop = None if flop is None else float(flop)
             error = rms_error(self.mean, terrain.truth)
