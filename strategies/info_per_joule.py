@@ -29,13 +29,12 @@ For each candidate cell j it weighs
   Schoellig 2016, "Bayesian Optimization with Safety Constraints"): an upper confidence
   bound u = mean + ``confidence`` × sd of the Beta posterior of the chance of failing
   (`strategies.costs.FailureModel`, per roughness band, learned from every leg driven).
-  The safe set is the cells the rover stood on after a leg that did not fail (and the
-  start), and the cells next to them whose one-cell leg from there has u at most
-  ``risk_threshold``; cells within one grid spacing of where a leg failed never join it
-  by expansion. A leg is admissible only when its own u is at most ``risk_threshold``
-  and every cell it crosses, but the rover's own, is in the safe set. So the set grows
-  only from legs known to be safe: a leg driven safely adds its cell to the known-safe
-  ground, and its ring becomes candidates.
+  The safe set starts from the cells the rover stood on after a leg that did not fail
+  (and the start) and grows by one-cell legs into adjacent cells whose u is at most
+  ``risk_threshold`` (`InfoPerJoule.safe_set`); cells within one grid spacing of where a
+  leg failed never join it that way. A leg is admissible only when its own u is at most
+  ``risk_threshold`` and every cell it crosses, but the rover's own, is in the safe set.
+  The set grows only from legs known to be safe: it changes only when a leg is driven.
 - **a receding horizon** of ``reserve_samples`` samples: a leg is taken only if, after
   its expected energy and measurement, what is left still pays for ``reserve_samples - 1``
   more samples, each at least the cheapest one-cell leg from the candidate and a
@@ -380,32 +379,45 @@ class InfoPerJoule(Strategy):
         return known
 
     def safe_set(self, observation: Observation, failures: FailureModel) -> np.ndarray:
-        """(m,) bool: the known-safe cells, and the cells next to them (not within one grid
-        spacing of where a leg failed) whose one-cell leg from a known-safe neighbour has
-        an upper confidence bound on the chance of failing of at most ``risk_threshold``."""
+        """(m,) bool: the known-safe cells, and the cells reachable from them by one-cell
+        legs, each from a cell already in the set, whose upper confidence bound on the
+        chance of failing is at most ``risk_threshold``; cells within one grid spacing of
+        where a leg failed are not entered (the ground there is worse than the map shows).
+
+        SafeOpt grows its set by one step of its bound at a time; here that step is the
+        one-cell leg, taken until nothing more can be added (the reachable safe states of
+        Turchetta, Berkenkamp and Krause 2016, "Safe Exploration in Finite Markov
+        Decision Processes with Gaussian Processes", NeurIPS). So the set changes only
+        when a leg is driven: one that arrives adds its cell to the known-safe ground and
+        teaches the failure model its band; one that fails adds nothing, raises its
+        band's bound and closes the ground around its stop.
+        """
         grid = observation.grid
         known = self.known_safe(observation)
-        failed_at = np.array([leg.end_xy_m for leg in observation.legs if leg.fault is not None]).reshape(
-            -1, 2
-        )
+        failed_at = np.array([leg.end_xy_m for leg in observation.legs if leg.fault is not None])
         near_failure = np.zeros(grid.size, dtype=bool)
         if len(failed_at):
-            gaps = np.linalg.norm(grid.xy_m[:, None, :] - failed_at[None, :, :], axis=2)
+            gaps = np.linalg.norm(grid.xy_m[:, None, :] - failed_at.reshape(-1, 2)[None, :, :], axis=2)
             near_failure = np.any(gaps <= grid.spacing_m + 1e-9, axis=1)
         safe = known.copy()
         neighbours = self._neighbours_of(grid)
-        for cell in np.flatnonzero(known):
+        frontier = [int(cell) for cell in np.flatnonzero(known)]
+        while frontier:
+            cell = frontier.pop()
             for other in neighbours[cell]:
                 if safe[other] or near_failure[other]:
                     continue
-                key = (int(cell), int(other))
+                key = (cell, int(other))
                 if key not in self._pair_roughness:
                     self._pair_roughness[key] = self._roughness(
                         observation, grid.xy_m[cell], grid.xy_m[other]
                     )
-                bound = failure_upper_bound(failures, self._pair_roughness[key], self.confidence)
-                if bound <= self.risk_threshold:
+                if (
+                    failure_upper_bound(failures, self._pair_roughness[key], self.confidence)
+                    <= self.risk_threshold
+                ):
                     safe[other] = True
+                    frontier.append(int(other))
         return safe
 
     def _legs(

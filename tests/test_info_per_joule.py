@@ -16,7 +16,7 @@ from rover_sim.sim.rover import MGRU3
 from rover_sim.sim.soil import LUNAR_REGOLITH
 from strategies.active import ActiveLearner
 from strategies.base import BudgetLeft, Leg, Observation, StrategyError, TerrainView
-from strategies.costs import FailureModel
+from strategies.costs import FailureModel, max_slope_along_deg
 from strategies.info_per_joule import (
     InfoPerJoule,
     cells_along,
@@ -150,15 +150,27 @@ def test_the_safe_set_admits_no_leg_above_the_threshold_and_grows_only_from_safe
     known = strategy.known_safe(observation)
     assert set(np.flatnonzero(known)) == set(path)
     safe = strategy.safe_set(observation, failures)
-    assert safe[known].all()
+    # The set, computed again by plain iteration: known ground, then one-cell legs of a
+    # low enough bound from cells in the set, until nothing changes.
+    expected = known.copy()
     neighbours = strategy._neighbours_of(grid)
-    for cell in np.flatnonzero(safe & ~known):
-        bounds = [
-            failure_upper_bound(failures, max(rough[cell], rough[k]), strategy.confidence)
-            for k in neighbours[cell]
-            if known[k]
-        ]
-        assert bounds and min(bounds) <= 0.3, "a cell joined the safe set without a safe leg to it"
+    changed = True
+    while changed:
+        changed = False
+        for cell in np.flatnonzero(~expected):
+            if any(
+                expected[k]
+                and failure_upper_bound(
+                    failures,
+                    max_slope_along_deg(view, grid, grid.xy_m[k], grid.xy_m[cell]),
+                    strategy.confidence,
+                )
+                <= 0.3
+                for k in neighbours[cell]
+            ):
+                expected[cell] = changed = True
+    np.testing.assert_array_equal(safe, expected)
+    assert safe.sum() > known.sum() and (~safe).any()
     # Every admissible leg from here has its bound within the threshold and crosses safe cells.
     cells = np.arange(grid.size)
     bound, _, _, admissible = strategy._legs(observation, cells, failures, safe)
@@ -176,6 +188,7 @@ def test_the_safe_set_admits_no_leg_above_the_threshold_and_grows_only_from_safe
     safe_after = strategy.safe_set(after, failures_after)
     near = np.linalg.norm(grid.xy_m - grid.xy_m[lookup[(6, 7)]], axis=1) <= grid.spacing_m + 1e-9
     assert not np.any(safe_after & near & ~known)
+    assert not np.any(safe_after & ~safe), "a failed leg grew the safe set"
 
 
 def test_the_learner_never_leaves_the_safe_set_while_it_holds_an_open_cell(small_parabola) -> None:
