@@ -19,6 +19,7 @@ STRATEGY_CASES = (
     + [("variance_per_cost", {"horizon": h}) for h in ("global", "local", "nn")]
     + [("cost_aware", {}), ("cost_aware", {"horizon": "nn", "cost_weight": 2.0})]
     + [("cost_aware", {"risk_model": False}), ("cost_aware", {"neighbourhood": "sum"})]
+    + [("info_per_joule", {}), ("info_per_joule", {"horizon": "global", "reserve_samples": 1})]
 )
 
 

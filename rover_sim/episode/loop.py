@@ -253,6 +253,14 @@ def _leg_of(sample_xy_m: np.ndarray, start_xy_m: np.ndarray, planned_xy_m: np.nd
     )
 
 
+def _covariance_of(model: Model, X: np.ndarray) -> np.ndarray | None:
+    """The model's (m, m) joint covariance at (m, d) inputs, or None where it cannot say (a
+    plugin model need only fit and predict)."""
+    method = getattr(model, "predict_covariance", None)
+    covariance = method(X) if callable(method) else None
+    return None if covariance is None else np.asarray(covariance, dtype=np.float64)
+
+
 def _validated_waypoint(raw: object, terrain: Terrain) -> tuple[np.ndarray | None, str | None]:
     """The waypoint as a (2,) array, or None and the reason it cannot be used."""
     try:
@@ -314,6 +322,9 @@ class Episode:
             ``predict_seconds`` and ``legs`` are aligned with them.
         observation: what the next waypoint is chosen from, or None once the run is over.
         ended_by: what ended the run ("samples" or a budget; see `EpisodeResult`).
+        wants_covariance: whether the model's joint covariance on the grid is computed
+            after each fit and handed over in `Observation.covariance`: set by
+            `reset_strategy` for a strategy that asks (``wants_covariance``), else False.
     """
 
     def __init__(
@@ -383,6 +394,11 @@ class Episode:
         self.mean: np.ndarray | None = None
         self.variance: np.ndarray | None = None
         self._model_grid = terrain.grid_xy_m / terrain.metres_per_unit
+        self._noise_variance = float(noise_variance)
+        # The latest joint covariance (None: not asked for, or the model cannot give it);
+        # not timed with the prediction, but charged as one more (see `step`).
+        self.wants_covariance = False
+        self.covariance: np.ndarray | None = None
         self._stopped = False
         self._result: EpisodeResult | None = None
         mover.reset(terrain, self.start_xy_m.copy())
@@ -416,6 +432,8 @@ class Episode:
             budget_left=BudgetLeft(**self.ledger.left()),
             cost_prior=self.cost_prior,
             failure_cost=self.failure_cost,
+            covariance=None if self.covariance is None else self.covariance.copy(),
+            noise_variance=self._noise_variance,
         )
 
     def step(self, proposal: object, *, unusable: str | None = None) -> Sample:
@@ -487,6 +505,13 @@ class Episode:
             # A plugin model need only fit and predict; one without work_flop is not charged.
             work = getattr(model, "work_flop", None)
             flop = work(len(y), len(self._model_grid)) if callable(work) else None
+            if self.wants_covariance:
+                self.covariance = _covariance_of(model, self._model_grid)
+                if self.covariance is not None and flop is not None:
+                    # Charged as one more prediction on the grid: the GP's covariance costs
+                    # about what its variance does (m n² against m² n), the BNN's repeats
+                    # its passes.
+                    flop += work(len(y), len(self._model_grid)) - work(len(y), 0)
             self._flop_unreported = self._flop_unreported or flop is None
             sample_flop = None if flop is None else float(flop)
             error = rms_error(self.mean, terrain.truth)
@@ -530,6 +555,7 @@ class Episode:
 
     def reset_strategy(self, strategy: Strategy) -> None:
         """Reset ``strategy`` for this episode: its grid, start and the seed's generator."""
+        self.wants_covariance = self.wants_covariance or bool(getattr(strategy, "wants_covariance", False))
         strategy.reset(self.grid, self.start_xy_m.copy(), self.strategy_rng)
 
     def play(self, strategy: Strategy) -> None:
