@@ -14,7 +14,7 @@ from rover_sim.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = (ROOT / "docs" / "metrics.md").read_text()
 #: Keys written only when there is something to say.
-OPTIONAL = {"null_reasons", "rejected_waypoint", "body", "cost"}
+OPTIONAL = {"null_reasons", "rejected_waypoint", "body", "cost", "soil_draw"}
 
 
 def _tables() -> list[list[tuple[str, str]]]:

@@ -155,6 +155,8 @@ ADDED_SINCE_RECORD = {
     # the orbital map the strategy planned on, and a failed leg's recovery (issue 26)
     "recovery_j",
     "recovery_s",
+    "stuck_cost_s",
+    "tip_over_ends_run",
     "orbital_map",
 }
 

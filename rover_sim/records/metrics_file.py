@@ -189,6 +189,10 @@ class PhysicsMetrics:
     soil: str = "rigid"
     #: The soil the wheels drove on, drawn from ``soil``'s published ranges (--soil-variation).
     soil_draw: SoilDraw | None = field(default=None, metadata=OMIT_NONE)
+    #: What a failed leg cost beyond itself (--stuck-cost-s, --tip-over-ends-run); the
+    #: defaults are what runs from before these options had.
+    stuck_cost_s: float = 0.0
+    tip_over_ends_run: bool = False
     # None only in a report rebuilt from a log, which does not record them.
     gravity_m_s2: float | None = None
     timestep_s: float | None = None

@@ -158,6 +158,8 @@ def metrics_record(
             rover=config.rover,
             soil=mover_soil(config, terrain),
             soil_draw=physics_ground(config, terrain)[2],
+            stuck_cost_s=float(config.stuck_cost_s),
+            tip_over_ends_run=config.tip_over_ends_run,
             gravity_m_s2=mover_gravity(config, terrain),
             timestep_s=mover_timestep(config),
             power_model=power,  # the power model the run's books were kept with
