@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import signal
 import subprocess
@@ -365,6 +366,72 @@ def test_poses_follow_the_pose_rate_of_simulated_time(tmp_path, rate_hz):
     expected = 0.35 + np.arange(int(5.0 * rate_hz + 1e-6) + 1) / rate_hz  # from the reset to 5.35 s
     np.testing.assert_allclose(log.pose[:, 0], expected, atol=1e-6)
     assert log.message_counts["/tf"] == len(expected)
+
+
+#: Numbers that JSON writes in every way it can: shortest repr, signed zero, extremes,
+#: non-finite (null), numpy scalars (their value), integers and a bool (as themselves).
+AWKWARD_NUMBERS = [0.1, -0.0, 1e-300, -1.5e300, 2.0 / 3.0, math.nan, math.inf, -math.inf]
+AWKWARD_NUMBERS += [np.float64(0.3), np.float32(0.1), np.float64(np.nan), 2, True]
+
+
+def test_the_pose_periods_messages_are_the_generic_encoding_byte_for_byte(tmp_path):
+    """The pose, transform and wheel messages are written without the generic encoder (for
+    speed): their bytes must be what it writes for the same message."""
+    from rover_sim.records.recorder import _encode
+
+    values = AWKWARD_NUMBERS
+    wheels = SimpleNamespace(
+        names=("front_left", "rear_right"),
+        slip=values[:4],
+        sinkage_m=values[4:8],
+        load_n=values[8:12],
+        thrust_n=values[12:] + values[:2],
+        resistance_n=[np.float64(1.25), 0.0],
+    )
+    scene = _fake_scene(0.35)
+    scene.wheels = wheels
+    poses = [((1.0, 2.0, 0.3), (1.0, 0.0, 0.0, 0.0))]
+    poses += [(tuple(values[i : i + 3]), tuple(values[i + 3 : i + 7])) for i in range(0, 6)]
+    path = tmp_path / "run.mcap"
+    recorder = McapRecorder(path, metadata={})
+    recorder.on_physics_reset(scene)  # the physics tick: qpos read as floats
+    for k, (position, quaternion) in enumerate(poses, start=1):
+        recorder._publish_pose(k * 10**9 + 7, position, quaternion)  # type: ignore[arg-type]
+    recorder.close()
+
+    def pose(time_ns, position, quaternion):  # type: ignore[no-untyped-def]
+        # The messages as `rover_sim.records.schemas` describes them, plain dicts.
+        stamp = {"sec": time_ns // 10**9, "nsec": time_ns % 10**9}
+        w, qx, qy, qz = (float(q) for q in quaternion)
+        body = {
+            "position": {"x": float(position[0]), "y": float(position[1]), "z": float(position[2])},
+            "orientation": {"x": qx, "y": qy, "z": qz, "w": w},
+        }
+        transform = {
+            "timestamp": stamp,
+            "parent_frame_id": "world",
+            "child_frame_id": "rover",
+            "translation": body["position"],
+            "rotation": body["orientation"],
+        }
+        return [
+            ("/rover/pose", {"timestamp": stamp, "frame_id": "world", "pose": body}),
+            ("/tf", {"transforms": [transform]}),
+        ]
+
+    reset_ns = 350_000_000
+    expected = pose(reset_ns, *poses[0])
+    keys = ("slip", "sinkage_m", "load_n", "thrust_n", "resistance_n")
+    wheel_message = {"timestamp": {"sec": 0, "nsec": reset_ns}, "wheels": list(wheels.names)}
+    expected.append(("/rover/wheels", wheel_message | {k: list(getattr(wheels, k)) for k in keys}))
+    for k, (position, quaternion) in enumerate(poses, start=1):
+        expected += pose(k * 10**9 + 7, position, quaternion)
+    with open(path, "rb") as stream:
+        written = [
+            (channel.topic, bytes(message.data))
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=False)
+        ]
+    assert written == [(topic, _encode(message).encode()) for topic, message in expected]
 
 
 def test_image_times_must_not_go_back_and_formats_are_foxglove_ones(tmp_path):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import base64
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -89,6 +89,49 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def _encode(message: Any) -> str:
+    """A message as the log's strict JSON: compact, and a non-finite number as null."""
+    return json.dumps(_jsonable(message), separators=(",", ":"), allow_nan=False)
+
+
+# -- the messages of every pose period, encoded directly -------------------------------------
+# The pose, its transform and the wheels go out at the pose rate, tens of thousands a run:
+# built as dicts and encoded through `_jsonable` and json.dumps they cost about as much as
+# the physics steps between them. These write the same text directly, byte for byte what
+# `_encode` writes for the same message (tests/test_telemetry.py holds them to it).
+
+_WORLD_FRAME_JSON = json.dumps(WORLD_FRAME)
+_ROVER_FRAME_JSON = json.dumps(ROVER_FRAME)
+
+
+def _number_json(value: Any) -> str:
+    """A number as `_encode` writes it; a plain float (the usual case) without the detour."""
+    if type(value) is float:
+        return repr(value) if math.isfinite(value) else "null"
+    return _encode(value)
+
+
+def _numbers_json(values: Sequence[Any]) -> str:
+    return "[" + ",".join([_number_json(v) for v in values]) + "]"
+
+
+def _stamp_json(time_ns: int) -> str:
+    return f'{{"sec":{time_ns // 1_000_000_000},"nsec":{time_ns % 1_000_000_000}}}'
+
+
+def _pose_json(
+    position: Sequence[float], quaternion_wxyz: tuple[float, float, float, float]
+) -> tuple[str, str]:
+    """The position and orientation objects of `_pose` for the same arguments."""
+    x, y, z = position
+    w, qx, qy, qz = quaternion_wxyz
+    return (
+        f'{{"x":{_number_json(float(x))},"y":{_number_json(float(y))},"z":{_number_json(float(z))}}}',
+        f'{{"x":{_number_json(float(qx))},"y":{_number_json(float(qy))},'
+        f'"z":{_number_json(float(qz))},"w":{_number_json(float(w))}}}',
+    )
 
 
 def _xy(a: np.ndarray) -> list[float]:
@@ -261,6 +304,7 @@ class McapRecorder(EpisodeCallback):
         self._spheres: list[dict[str, Any]] = []
         self._faults = 0
         self._battery_energy_j = 0.0
+        self._names_json: dict[tuple[str, ...], str] = {}  # each wheel list's JSON, made once
         # Set in on_start.
         self._terrain: Terrain
         self._lattice: Lattice
@@ -306,9 +350,12 @@ class McapRecorder(EpisodeCallback):
         data = scene.data
         t = float(data.time)
         self._now_ns = max(self._now_ns, ns_from_s(t))
-        position = np.array(data.qpos[0:3], dtype=np.float64)
-        w, x, y, z = (float(q) for q in data.qpos[3:7])
-        if not (np.all(np.isfinite(position)) and math.isfinite(w + x + y + z)):
+        # Plain floats: read once, and what the direct encoders take without conversion.
+        px, py, pz, w, x, y, z = data.qpos[0:7].tolist()
+        position = (px, py, pz)
+        if not (
+            math.isfinite(px) and math.isfinite(py) and math.isfinite(pz) and math.isfinite(w + x + y + z)
+        ):
             return  # a blown-up state (the mover calls it unstable and recovers): nothing to draw
         self._extend_trajectory(position)
         # A small tolerance: MuJoCo's clock accumulates the step, so 0.1 s reads 0.0999...
@@ -320,7 +367,7 @@ class McapRecorder(EpisodeCallback):
             # closer than a period, even after a stretch without observer calls.
             self._next_pose_s = t + self._period_s
 
-    def _extend_trajectory(self, position: np.ndarray, *, always: bool = False) -> None:
+    def _extend_trajectory(self, position: Sequence[float], *, always: bool = False) -> None:
         point = _point(*position)
         if self._trajectory and not always:
             last = self._trajectory[-1]
@@ -333,32 +380,37 @@ class McapRecorder(EpisodeCallback):
     def _publish_wheels(self, time_ns: int, wheels: Any) -> None:
         """Each wheel's slip, sinkage, load and soil forces (`rover_sim.sim.wheels`)."""
         self._channel(WHEELS_TOPIC, SOIL_TOPIC_SCHEMAS[WHEELS_TOPIC])
-        message = {
-            "timestamp": _stamp(time_ns),
-            "wheels": list(wheels.names),
-            "slip": list(wheels.slip),
-            "sinkage_m": list(wheels.sinkage_m),
-            "load_n": list(wheels.load_n),
-            "thrust_n": list(wheels.thrust_n),
-            "resistance_n": list(wheels.resistance_n),
-        }
-        self._write(WHEELS_TOPIC, time_ns, message)
+        names = tuple(wheels.names)
+        if names not in self._names_json:
+            self._names_json[names] = _encode(list(names))
+        self._write_json(
+            WHEELS_TOPIC,
+            time_ns,
+            f'{{"timestamp":{_stamp_json(time_ns)},"wheels":{self._names_json[names]},'
+            f'"slip":{_numbers_json(wheels.slip)},"sinkage_m":{_numbers_json(wheels.sinkage_m)},'
+            f'"load_n":{_numbers_json(wheels.load_n)},"thrust_n":{_numbers_json(wheels.thrust_n)},'
+            f'"resistance_n":{_numbers_json(wheels.resistance_n)}}}',
+        )
 
     def _publish_pose(
-        self, time_ns: int, position: np.ndarray, quaternion_wxyz: tuple[float, float, float, float]
+        self, time_ns: int, position: Sequence[float], quaternion_wxyz: tuple[float, float, float, float]
     ) -> None:
-        pose = _pose(*position, quaternion_wxyz)
-        self._write(
-            POSE_TOPIC, time_ns, {"timestamp": _stamp(time_ns), "frame_id": WORLD_FRAME, "pose": pose}
+        """The rover's pose (``/rover/pose``) and the world -> rover transform (``/tf``)."""
+        stamp = _stamp_json(time_ns)
+        position_json, orientation_json = _pose_json(position, quaternion_wxyz)
+        self._write_json(
+            POSE_TOPIC,
+            time_ns,
+            f'{{"timestamp":{stamp},"frame_id":{_WORLD_FRAME_JSON},'
+            f'"pose":{{"position":{position_json},"orientation":{orientation_json}}}}}',
         )
-        transform = {
-            "timestamp": _stamp(time_ns),
-            "parent_frame_id": WORLD_FRAME,
-            "child_frame_id": ROVER_FRAME,
-            "translation": pose["position"],
-            "rotation": pose["orientation"],
-        }
-        self._write(TF_TOPIC, time_ns, {"transforms": [transform]})
+        self._write_json(
+            TF_TOPIC,
+            time_ns,
+            f'{{"transforms":[{{"timestamp":{stamp},"parent_frame_id":{_WORLD_FRAME_JSON},'
+            f'"child_frame_id":{_ROVER_FRAME_JSON},'
+            f'"translation":{position_json},"rotation":{orientation_json}}}]}}',
+        )
 
     # -- episode callback ------------------------------------------------------------------
 
@@ -558,6 +610,10 @@ class McapRecorder(EpisodeCallback):
         return self._channel_ids[topic]
 
     def _write(self, topic: str, time_ns: int, message: dict[str, Any]) -> None:
+        # Strict JSON (no NaN) for every reader; a non-finite number is written as null.
+        self._write_json(topic, time_ns, _encode(message))
+
+    def _write_json(self, topic: str, time_ns: int, text: str) -> None:
         if self._closed:
             raise RuntimeError(f"{self.path} is already finished")
         if time_ns < self._last_ns.get(topic, 0):
@@ -565,9 +621,9 @@ class McapRecorder(EpisodeCallback):
                 f"log time on {topic} went backwards: {time_ns} ns after {self._last_ns[topic]} ns"
             )
         self._last_ns[topic] = time_ns
-        # Strict JSON (no NaN) for every reader; a non-finite number is written as null.
-        data = json.dumps(_jsonable(message), separators=(",", ":"), allow_nan=False).encode()
-        self._writer.add_message(self._channel_ids[topic], log_time=time_ns, data=data, publish_time=time_ns)
+        self._writer.add_message(
+            self._channel_ids[topic], log_time=time_ns, data=text.encode(), publish_time=time_ns
+        )
 
     def _flush(self) -> None:
         """Close the open chunk and push everything to the OS, so a killed run reads back to here."""
