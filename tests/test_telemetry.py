@@ -386,7 +386,7 @@ def test_the_pose_periods_messages_are_the_generic_encoding_byte_for_byte(tmp_pa
         sinkage_m=values[4:8],
         load_n=values[8:12],
         thrust_n=values[12:] + values[:2],
-        resistance_n=[np.float64(1.25), 0.0],
+        resistance_n=[np.float64(1.25), 1e308, 0.0],
     )
     scene = _fake_scene(0.35)
     scene.wheels = wheels
@@ -432,6 +432,35 @@ def test_the_pose_periods_messages_are_the_generic_encoding_byte_for_byte(tmp_pa
             for _, channel, message in make_reader(stream).iter_messages(log_time_order=False)
         ]
     assert written == [(topic, _encode(message).encode()) for topic, message in expected]
+
+
+def test_the_drawn_trajectory_keeps_a_point_a_step_from_the_last_one_rounded(tmp_path):
+    """The trajectory skips rounding the positions well short of a step (for speed): it must
+    keep exactly the points that rounding every position first would keep."""
+    rng = np.random.default_rng(7)
+    step_m = 2.0 / 10  # the fake terrain's grid spacing / 10
+    # A walk whose moves fall on both sides of the step, many within a millimetre of it.
+    moves = rng.choice([0.05, step_m - 0.0012, step_m - 0.0004, step_m, step_m + 0.0004, 0.3], 3000)
+    headings = rng.uniform(0, 2 * np.pi, (3000, 2))
+    offsets = moves[:, None] * np.stack(
+        [np.cos(headings[:, 0]) * np.cos(headings[:, 1]), np.sin(headings[:, 0]) * np.cos(headings[:, 1]),
+         np.sin(headings[:, 1])], axis=1,
+    )  # fmt: skip
+    positions = np.array([1.0, 2.0, 0.3]) + np.cumsum(offsets, axis=0)
+    recorder = McapRecorder(tmp_path / "run.mcap", metadata={})
+    scene = _fake_scene(0.0)
+    recorder.on_physics_reset(scene)
+    for k, position in enumerate(positions, start=1):
+        scene.data.time, scene.data.qpos = 0.05 * k, np.append(position, [1.0, 0.0, 0.0, 0.0])
+        recorder.on_physics_step(scene, np.zeros(2))
+    recorder.close()
+    kept: list[tuple[float, float, float]] = []
+    for x, y, z in [(1.0, 2.0, 0.3), *positions.tolist()]:
+        point = (round(x, 3), round(y, 3), round(z, 3))
+        if not kept or math.dist(kept[-1], point) >= step_m:
+            kept.append(point)
+    assert len(kept) > 1000
+    assert [(p["x"], p["y"], p["z"]) for p in recorder._trajectory] == kept
 
 
 def test_image_times_must_not_go_back_and_formats_are_foxglove_ones(tmp_path):

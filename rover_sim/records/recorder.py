@@ -138,6 +138,11 @@ def _xy(a: np.ndarray) -> list[float]:
     return [float(a[0]), float(a[1])]
 
 
+#: How far `_point`'s rounding can move a point, m: half a millimetre on each axis (0.87 mm
+#: in all), with room to spare for floating-point error.
+_POINT_ROUNDING_M = 0.001
+
+
 def _point(x: float, y: float, z: float) -> dict[str, float]:
     # Millimetres are plenty for drawing and keep the scene messages small.
     return {"x": round(float(x), 3), "y": round(float(y), 3), "z": round(float(z), 3)}
@@ -368,13 +373,18 @@ class McapRecorder(EpisodeCallback):
             self._next_pose_s = t + self._period_s
 
     def _extend_trajectory(self, position: Sequence[float], *, always: bool = False) -> None:
-        point = _point(*position)
         if self._trajectory and not always:
             last = self._trajectory[-1]
-            if math.dist((last["x"], last["y"], last["z"]), (point["x"], point["y"], point["z"])) < (
-                self._trajectory_step_m
-            ):
+            last_xyz = (last["x"], last["y"], last["z"])
+            # Most periods move the rover far less than a step: a position that much short of
+            # the step is short of it once rounded too, so it is dropped without rounding it.
+            if math.dist(last_xyz, position) < self._trajectory_step_m - _POINT_ROUNDING_M:
                 return
+            point = _point(*position)
+            if math.dist(last_xyz, (point["x"], point["y"], point["z"])) < self._trajectory_step_m:
+                return
+        else:
+            point = _point(*position)
         self._trajectory.append(point)
 
     def _publish_wheels(self, time_ns: int, wheels: Any) -> None:

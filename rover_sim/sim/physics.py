@@ -460,7 +460,9 @@ class PhysicsMover:
         forward, negative where they hold it back (braking downhill). On soil it is the
         torque through the shear to the rim (`rover_sim.sim.wheels`), which has the same sign."""
         drives = len(self.rover.wheel_names)  # the drive actuators come first, in wheel order
-        return float(np.mean(self.scene.data.actuator_force[:drives]))
+        # np.mean's own sum and division (the same bits), without its Python-level dispatch,
+        # which costs more than the sum at four numbers and runs every period of steady driving.
+        return float(np.add.reduce(self.scene.data.actuator_force[:drives])) / drives
 
     def _warning_count(self) -> int:
         counts = self._warning_numbers.tolist()

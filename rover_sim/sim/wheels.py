@@ -94,7 +94,7 @@ class WheelSoilCoupling:
         self._wheel = rover_wheel_model(rover, soil, gravity_m_s2=self.gravity_m_s2)
         # A Wong-Reece wheel's motor pays the arc's own torque T(s) (shearing the soil), on
         # top of what moves the rim: the difference is added to the drive's power.
-        self._soil_torque = self._wheel.torque_nm if isinstance(self._wheel, WongReeceWheelOnSoil) else None
+        self._pays_soil_torque = isinstance(self._wheel, WongReeceWheelOnSoil)
 
         def ident(kind: mujoco.mjtObj, name: str) -> int:
             return int(mujoco.mj_name2id(model, kind, name))
@@ -199,7 +199,7 @@ class WheelSoilCoupling:
         rim = data.actuator_velocity[self._drive].tolist()
         torque = data.actuator_force[self._drive].tolist()
         damping = self._stepped_damping
-        if self._soil_torque is None:
+        if not self._pays_soil_torque:
             return sum([max(t * (w + t / b), 0.0) for w, t, b in zip(rim, torque, damping, strict=True)])
         return sum(
             [
@@ -212,11 +212,19 @@ class WheelSoilCoupling:
         model = self._scene.model
         r = self._radius_m
         floor_rate = SLIP_SPEED_FLOOR_M_S / r
-        terms = self._wheel.terms
+        wheel, pays_soil_torque = self._wheel, self._pays_soil_torque
         motor = self._motor_gain_nm_s
         damping, gain, friction, sinkage = [], [], [], []
         for i, (load, slip) in enumerate(zip(self.load_n, self.slip, strict=True)):
-            z, _, thrust, compaction, bulldozing, per_slip = terms(load, slip)
+            if pays_soil_torque:
+                # The soil's terms and the arc's torque from one table lookup.
+                z, _, thrust, compaction, bulldozing, per_slip, soil_torque = wheel.terms_and_torque(
+                    load, slip
+                )
+                # The arc's torque beyond what the rim's thrust and resistance take.
+                self._extra_torque[i] = soil_torque - r * (thrust + compaction)
+            else:
+                z, _, thrust, compaction, bulldozing, per_slip = wheel.terms(load, slip)
             self.thrust_n[i] = thrust
             self.resistance_n[i] = compaction + bulldozing
             # b = r H(s) / (s omega_hub), with H(s) / s from the patch (see the module docstring).
@@ -225,9 +233,6 @@ class WheelSoilCoupling:
             gain.append(motor * b / (motor + b))
             friction.append(r * (compaction + bulldozing))
             sinkage.append(z)
-            if self._soil_torque is not None:
-                # The arc's torque beyond what the rim's thrust and resistance take.
-                self._extra_torque[i] = self._soil_torque(load, slip) - r * (thrust + compaction)
         self._damping = damping
         self.sinkage_m = sinkage
         # One write per model array: all are read by MuJoCo's next step.

@@ -524,13 +524,14 @@ class WheelTable:
         k = min(max(bisect_right(slips, s) - 1, 0), len(slips) - 2)
         v = (s - slips[k]) / (slips[k + 1] - slips[k])
         low, high = self._rows[i], self._rows[i + 1]
-        a, b, c, d = low[k], low[k + 1], high[k], high[k + 1]
-        weights = ((1 - u) * (1 - v), (1 - u) * v, u * (1 - v), u * v)
-        values = [
-            weights[0] * a[n] + weights[1] * b[n] + weights[2] * c[n] + weights[3] * d[n] for n in range(5)
+        w_a, w_b, w_c, w_d = (1 - u) * (1 - v), (1 - u) * v, u * (1 - v), u * v
+        # The coupling reads this four times per soil update: one pass over the five columns.
+        z, thrust, resistance, torque, per_slip = [
+            w_a * a + w_b * b + w_c * c + w_d * d
+            for a, b, c, d in zip(low[k], low[k + 1], high[k], high[k + 1], strict=True)
         ]
         # Forces scale with the load past the table's ends; sinkage is held at the end's.
-        return values[0], scale * values[1], scale * values[2], scale * values[3], scale * values[4]
+        return z, scale * thrust, scale * resistance, scale * torque, scale * per_slip
 
 
 class WongReeceWheelOnSoil:
@@ -545,10 +546,17 @@ class WongReeceWheelOnSoil:
     def terms(self, load_n: float, slip: float) -> tuple[float, float, float, float, float, float]:
         """(sinkage m, contact length m, thrust N, resistance N, bulldozing N (none: the
         Wong-Reece arc has no wedge ahead of it), thrust per unit slip N)."""
-        z, thrust, resistance, _, per_slip = self.table.lookup(load_n, slip)
+        return self.terms_and_torque(load_n, slip)[:6]
+
+    def terms_and_torque(
+        self, load_n: float, slip: float
+    ) -> tuple[float, float, float, float, float, float, float]:
+        """`terms` followed by `torque_nm`, from one table lookup: the coupling reads both
+        for every wheel at every soil update."""
+        z, thrust, resistance, torque, per_slip = self.table.lookup(load_n, slip)
         r = self.radius_m
         length = r * math.acos(max(-1.0, 1.0 - z / r))
-        return z, length, thrust, resistance, 0.0, per_slip
+        return z, length, thrust, resistance, 0.0, per_slip, torque
 
     def torque_nm(self, load_n: float, slip: float) -> float:
         """The driving torque the arc needs at ``load_n`` and ``slip``, N m (Wong-Reece T)."""
