@@ -4,7 +4,8 @@
 The real-time factor is measured on rigid ground and, in the same run, with the wheel-soil
 model on (``--soil``, default lunar-regolith): the soil model must keep physics at least
 100x real time and cost at most 35 % against rigid (the Wong-Reece wheel's target; the
-closed-form wheel before it was held to 25 %).
+closed-form wheel before it was held to 25 %). And on the same legs, the cost of recording
+the run's log (``run.mcap``: the pose, transform and wheels at every pose period).
 
 Also the real-time factor with rendering on (the run's default frame rate, both cameras, video
 encoding included) and the rendering frame rate, and what the physics step trades: the same
@@ -27,6 +28,7 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 
 # One core: the real-time factor is quoted per core.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -55,14 +57,20 @@ def _snake(
     return moves, mover.scene.data.time - start_sim, time.perf_counter() - start
 
 
-def realtime_factor(legs: int, *, render: bool = False, soil: str = "rigid") -> dict:
+def realtime_factor(legs: int, *, render: bool = False, soil: str = "rigid", record: bool = False) -> dict:
     import tempfile
 
     from rover_sim.records.film import RunFilm
     from rover_sim.runs.options import RunConfig
 
-    frames = None
+    frames = recorder = None
     observers = []
+    if record:
+        from rover_sim.records.recorder import McapRecorder
+
+        # The run's log as a run writes it between samples: poses, transforms, wheels.
+        recorder = McapRecorder(Path(tempfile.mkdtemp()) / "run.mcap", metadata={})
+        observers.append(recorder)
     if render:
         from rover_sim.records.render import FrameRecorder
 
@@ -75,11 +83,14 @@ def realtime_factor(legs: int, *, render: bool = False, soil: str = "rigid") -> 
     moves, simulated, _ = _snake(legs, observers=observers, soil=soil)
     if frames is not None:
         frames.close()
+    if recorder is not None:
+        recorder.close()
     wall = time.perf_counter() - start
     row = {
         "name": "physics, parabola snake, "
         + ("rendering at the default frame rate" if render else "no rendering")
-        + ("" if soil == "rigid" else f", soil {soil}"),
+        + ("" if soil == "rigid" else f", soil {soil}")
+        + (", recording the log" if record else ""),
         "legs": legs,
         "simulated_s": simulated,
         "wall_s": wall,
@@ -204,6 +215,17 @@ def main(argv: list[str] | None = None) -> int:
             f"{100 * cost:+.0f} % time against rigid's {rows[0]['realtime_factor']:.0f}x in this run (target <= +35 %)",
             flush=True,
         )
+    # The log's recorder watches every control period: its cost against the same legs unrecorded.
+    unrecorded = rows[-1]
+    row = realtime_factor(args.legs, soil=args.soil, record=True)
+    row["unrecorded_realtime_factor"] = unrecorded["realtime_factor"]
+    rows.append(row)
+    cost = unrecorded["realtime_factor"] / row["realtime_factor"] - 1
+    print(
+        f"recording the log (run.mcap) on {args.soil}: {row['realtime_factor']:.0f}x real time, "
+        f"{100 * cost:+.0f} % time against unrecorded in this run",
+        flush=True,
+    )
     if not args.no_render:
         from rover_sim.records.render import gl_backend_available
 
