@@ -525,7 +525,8 @@ class WheelTable:
         v = (s - slips[k]) / (slips[k + 1] - slips[k])
         low, high = self._rows[i], self._rows[i + 1]
         w_a, w_b, w_c, w_d = (1 - u) * (1 - v), (1 - u) * v, u * (1 - v), u * v
-        # The coupling reads this four times per soil update: one pass over the five columns.
+        # Each column's bilinear sum, in the same order; the corners zipped rather than indexed
+        # column by column (the coupling reads this for every wheel at every soil update).
         z, thrust, resistance, torque, per_slip = [
             w_a * a + w_b * b + w_c * c + w_d * d
             for a, b, c, d in zip(low[k], low[k + 1], high[k], high[k + 1], strict=True)
