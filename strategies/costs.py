@@ -20,20 +20,24 @@ leg driven: a Bayesian linear regression (a Gaussian process with a linear kerne
   steepest orbital roughness it crosses (`max_slope_along_deg`), per 2.5-degree band:
   a Beta posterior whose prior is a logistic step at the slope the physical prior says
   the rover stops climbing at (3 degrees wide, a floor of 2 %), worth
-  `FAILURE_PRIOR_LEGS` legs, updated with every leg driven in that band.
+  `FAILURE_PRIOR_LEGS` legs, updated with every leg driven in that band
+  (`FailureModel`). `MonotoneFailureModel` shares the evidence across roughness instead:
+  one logistic curve of fail against roughness, rising with it, whose location and
+  scale are learned from every leg (a grid posterior), with an upper confidence bound.
 
 Without a prior (grid mode, where legs cost no energy) the cost of a leg is its length.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from strategies.base import Grid, Leg, LegCostPrior, TerrainView
 
-__all__ = ["FailureModel", "LegCostModel", "leg_grade", "max_slope_along_deg"]
+__all__ = ["FailureModel", "LegCostModel", "MonotoneFailureModel", "leg_grade", "max_slope_along_deg"]
 
 #: Relative noise of a leg's energy about the model (turns, slowing near the waypoint).
 ENERGY_NOISE_FRACTION = 0.15
@@ -48,6 +52,15 @@ FAILURE_PRIOR_LEGS = 3.0
 #: Width of the prior's logistic step, degrees, and its floor.
 FAILURE_PRIOR_WIDTH_DEG = 3.0
 FAILURE_PRIOR_FLOOR = 0.02
+#: Prior sd of the monotone failure curve's location (its 50 % slope), degrees: the
+#: physical prior knows where the rover stops climbing to about its own step's width.
+FAILURE_LOCATION_SD_DEG = 3.0
+#: Prior sd of the log of the curve's scale (its width, `FAILURE_PRIOR_WIDTH_DEG` at the
+#: prior's centre): a factor of about 1.6 either way at one sd.
+FAILURE_LOG_SCALE_SD = 0.5
+#: Where the curve's location is centred without a physical prior: the steepest slope
+#: there is, so the prior is the floor on any ground a rover drives.
+FAILURE_NO_LIMIT_DEG = 90.0
 
 
 def leg_grade(view: TerrainView, grid: Grid, start_xy_m: np.ndarray, end_xy_m: np.ndarray) -> float:
@@ -225,3 +238,96 @@ class FailureModel:
     @staticmethod
     def _band(slope_deg: float) -> int:
         return int(np.floor(slope_deg / FAILURE_BAND_DEG)) if np.isfinite(slope_deg) else -1
+
+
+class MonotoneFailureModel:
+    """The chance that a leg fails against the roughest ground it crosses, one curve for
+    all roughness, learned online from every leg.
+
+        P(fail | r) = floor + (1 - 2 floor) / (1 + exp(-(r - location) / scale))
+
+    with the floor and the prior's centre of `FailureModel` (``location`` at
+    ``limit_deg``, the slope the rover is predicted to stop climbing at, and ``scale`` at
+    `FAILURE_PRIOR_WIDTH_DEG`), a Gaussian prior of sd `FAILURE_LOCATION_SD_DEG` on the
+    location and `FAILURE_LOG_SCALE_SD` on log(scale), and the legs' Bernoulli outcomes as
+    likelihood. The scale is positive, so the curve rises with roughness: the regularity
+    that lets SafeOpt's bound on one point speak for its neighbours (Sui, Gotovos, Burdick
+    and Krause 2015, "Safe Exploration for Optimization with Gaussian Processes", ICML;
+    Berkenkamp, Krause and Schoellig 2016, "Bayesian Optimization with Safety
+    Constraints"), here a monotone logistic regression (Bishop 2006, "Pattern
+    Recognition and Machine Learning", sec. 4.3.2, 4.4 and 4.5, with the exact posterior
+    on a grid of the two parameters in place of the Laplace approximation: two parameters
+    allow it, and it keeps the bound monotone in roughness). A leg driven safely at r
+    reweights the curves by their chance of not failing there, which always lowers the
+    bound at r and, the curves rising together, lowers it below and near r too (what the
+    tests check, for this prior); a failure at r raises it at r and above.
+
+    ``limit_deg`` infinite (no physical prior): the location is centred at
+    `FAILURE_NO_LIMIT_DEG`, so the prior is the floor on any drivable ground. Ground
+    without data (infinite roughness) is assumed to fail (1 - floor) and teaches nothing.
+    The grid spans 5 prior sd of the location and 3 of the log-scale.
+    """
+
+    _LOCATIONS = 121
+    _SCALES = 25
+
+    def __init__(self, limit_deg: float) -> None:
+        self.limit_deg = limit_deg
+        centre = float(limit_deg) if np.isfinite(limit_deg) else FAILURE_NO_LIMIT_DEG
+        location = centre + FAILURE_LOCATION_SD_DEG * np.linspace(-5.0, 5.0, self._LOCATIONS)
+        log_scale = np.log(FAILURE_PRIOR_WIDTH_DEG) + FAILURE_LOG_SCALE_SD * np.linspace(
+            -3.0, 3.0, self._SCALES
+        )
+        self._location = np.repeat(location, self._SCALES)  # (L * S,)
+        self._scale = np.tile(np.exp(log_scale), self._LOCATIONS)
+        log_prior = (
+            -0.5 * ((self._location - centre) / FAILURE_LOCATION_SD_DEG) ** 2
+            - 0.5 * ((np.log(self._scale) - np.log(FAILURE_PRIOR_WIDTH_DEG)) / FAILURE_LOG_SCALE_SD) ** 2
+        )
+        self._log_prior = log_prior
+        self._weights = self._normalised(log_prior)
+        self._bounds: dict[tuple[float, float], float] = {}
+
+    @staticmethod
+    def _normalised(log_weight: np.ndarray) -> np.ndarray:
+        weight = np.exp(log_weight - log_weight.max())
+        return weight / weight.sum()
+
+    def curves(self, slope_deg: float) -> np.ndarray:
+        """(L * S,) the chance of failing at ``slope_deg`` under each curve of the grid."""
+        step = 0.5 * (1.0 + np.tanh(0.5 * (slope_deg - self._location) / self._scale))
+        return FAILURE_PRIOR_FLOOR + (1.0 - 2.0 * FAILURE_PRIOR_FLOOR) * step
+
+    def update(self, roughness_deg: list[float], failed: list[bool]) -> None:
+        """Learn from every leg so far: the roughness each crossed and whether it failed
+        (refits from the prior, so the result depends only on the legs)."""
+        log_posterior = self._log_prior.copy()
+        for slope, fault in zip(roughness_deg, failed, strict=True):
+            if np.isfinite(slope):
+                chance = self.curves(float(slope))
+                log_posterior += np.log(chance if fault else 1.0 - chance)
+        self._weights = self._normalised(log_posterior)
+        self._bounds = {}
+
+    def probability(self, slope_deg: float) -> float:
+        """Posterior mean chance that a leg crossing ``slope_deg`` of roughness fails."""
+        if not np.isfinite(slope_deg):
+            return 1.0 - FAILURE_PRIOR_FLOOR
+        return float(self._weights @ self.curves(slope_deg))
+
+    def upper_bound(self, slope_deg: float, confidence: float) -> float:
+        """The one-sided upper quantile of the posterior chance of failing at ``slope_deg``,
+        at level Phi(``confidence``) (the mean + ``confidence`` sd of a Gaussian): the least
+        chance with at least that much posterior mass at or below it. 1 where the map has
+        no data. Rises with roughness, as every curve does."""
+        if not np.isfinite(slope_deg):
+            return 1.0
+        key = (float(slope_deg), float(confidence))
+        if key not in self._bounds:
+            level = 0.5 * (1.0 + math.erf(confidence / math.sqrt(2.0)))
+            chance = self.curves(float(slope_deg))
+            order = np.argsort(chance, kind="stable")
+            mass = np.cumsum(self._weights[order])
+            at = min(int(np.searchsorted(mass, level * mass[-1] - 1e-12)), len(order) - 1)
+            self._bounds[key] = float(chance[order[at]])
+        return self._bounds[key]

@@ -27,8 +27,11 @@ For each candidate cell j it weighs
 - **safety**, in the way of SafeOpt (Sui, Gotovos, Burdick and Krause 2015, "Safe
   Exploration for Optimization with Gaussian Processes", ICML; Berkenkamp, Krause and
   Schoellig 2016, "Bayesian Optimization with Safety Constraints"): an upper confidence
-  bound u = mean + ``confidence`` × sd of the Beta posterior of the chance of failing
-  (`strategies.costs.FailureModel`, per roughness band, learned from every leg driven).
+  bound u, the Phi(``confidence``) quantile of the posterior chance of failing against
+  the roughest ground the leg crosses (`strategies.costs.MonotoneFailureModel`: one
+  logistic curve rising with roughness, centred on the physical prior, learned from every
+  leg driven, so a leg driven safely at one roughness lowers the bound at it and below,
+  as SafeOpt's regularity assumption lets one point's bound speak for its neighbours).
   The safe set starts from the cells the rover stood on after a leg that did not fail
   (and the start) and grows by one-cell legs into adjacent cells whose u is at most
   ``risk_threshold`` (`InfoPerJoule.safe_set`); cells within one grid spacing of where a
@@ -57,7 +60,7 @@ import numpy as np
 
 from strategies.active import HORIZON_RADIUS_CELLS, lattice_distance, nearest_ring, open_neighbours
 from strategies.base import Grid, Observation, Strategy, StrategyError, TerrainView
-from strategies.costs import FailureModel, LegCostModel, leg_grade, max_slope_along_deg
+from strategies.costs import LegCostModel, MonotoneFailureModel, leg_grade, max_slope_along_deg
 
 __all__ = [
     "InfoPerJoule",
@@ -163,14 +166,11 @@ def reference_covariance(
     return 0.5 * (posterior + posterior.T)
 
 
-def failure_upper_bound(failures: FailureModel, slope_deg: float, confidence: float) -> float:
-    """The upper confidence bound mean + ``confidence`` × sd of the Beta posterior of the
-    chance that a leg crossing ``slope_deg`` of roughness fails (clipped to [0, 1])."""
-    a, b = failures.posterior(slope_deg)
-    total = a + b
-    mean = a / total
-    sd = math.sqrt(a * b / (total**2 * (total + 1.0)))
-    return float(min(1.0, mean + confidence * sd))
+def failure_upper_bound(failures: MonotoneFailureModel, slope_deg: float, confidence: float) -> float:
+    """The upper confidence bound on the chance that a leg crossing ``slope_deg`` of
+    roughness fails: the posterior's Phi(``confidence``) quantile
+    (`MonotoneFailureModel.upper_bound`)."""
+    return failures.upper_bound(slope_deg, confidence)
 
 
 def cells_along(grid: Grid, start_xy_m: np.ndarray, end_xy_m: np.ndarray) -> np.ndarray:
@@ -250,14 +250,15 @@ class InfoPerJoule(Strategy):
             no admissible leg lies within it.
         risk_threshold: the largest upper confidence bound on the chance of failing that a
             leg, or a cell's entry into the safe set, may have; in (0, 1], default 0.3.
-        confidence: how many posterior standard deviations the bound lies above the mean
-            (SafeOpt's beta^(1/2)); in [0, inf), default 2.
+        confidence: the bound is the posterior's Phi(confidence) quantile, as many standard
+            deviations above the mean as this for a Gaussian (SafeOpt's beta^(1/2)); in
+            [0, inf), default 2 (the 97.7 % quantile).
         reserve_samples: the receding horizon H: after a leg, the budget left must pay for
             H - 1 more samples; a whole number >= 1, default 3 (1: no reserve).
         max_slope_deg: the roughness (`TerrainView.rough_slope_deg`) where the failure
             prior puts the chance of failing at one half, degrees, in (0, inf]; default
-            (None) the slope the cost prior says the rover stops climbing at, or inf (a
-            flat prior of 2 %) without one.
+            (None) the slope the cost prior says the rover stops climbing at, or inf (the
+            prior's floor of 2 % on any drivable ground) without one.
         hedge: the weight, in [0, 1], of a reference GP's information beside the model's
             (`information`); default 0.5, 0: the model's alone.
     """
@@ -324,14 +325,14 @@ class InfoPerJoule(Strategy):
         self.costs.update(observation.legs, observation.terrain, observation.grid)
         return self.costs
 
-    def _failure_model(self, observation: Observation, costs: LegCostModel) -> FailureModel:
+    def _failure_model(self, observation: Observation, costs: LegCostModel) -> MonotoneFailureModel:
         if self.max_slope_deg is not None:
             limit = self.max_slope_deg
         elif costs.prior is not None:
             limit = float(np.degrees(np.arctan(costs.max_grade)))
         else:
             limit = math.inf
-        model = FailureModel(limit)
+        model = MonotoneFailureModel(limit)
         legs = observation.legs
         for i in range(len(self._leg_roughness), len(legs)):
             self._leg_roughness.append(
@@ -378,7 +379,7 @@ class InfoPerJoule(Strategy):
                 known[grid.nearest(leg.end_xy_m)] = True
         return known
 
-    def safe_set(self, observation: Observation, failures: FailureModel) -> np.ndarray:
+    def safe_set(self, observation: Observation, failures: MonotoneFailureModel) -> np.ndarray:
         """(m,) bool: the known-safe cells, and the cells reachable from them by one-cell
         legs, each from a cell already in the set, whose upper confidence bound on the
         chance of failing is at most ``risk_threshold``; cells within one grid spacing of
@@ -389,8 +390,9 @@ class InfoPerJoule(Strategy):
         Turchetta, Berkenkamp and Krause 2016, "Safe Exploration in Finite Markov
         Decision Processes with Gaussian Processes", NeurIPS). So the set changes only
         when a leg is driven: one that arrives adds its cell to the known-safe ground and
-        teaches the failure model its band; one that fails adds nothing, raises its
-        band's bound and closes the ground around its stop.
+        lowers the failure bound at its roughness and below; one that fails adds
+        nothing, raises the bound at its roughness and above and closes the ground
+        around its stop.
         """
         grid = observation.grid
         known = self.known_safe(observation)
@@ -421,7 +423,7 @@ class InfoPerJoule(Strategy):
         return safe
 
     def _legs(
-        self, observation: Observation, cells: np.ndarray, failures: FailureModel, safe: np.ndarray
+        self, observation: Observation, cells: np.ndarray, failures: MonotoneFailureModel, safe: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For the straight legs from the rover to ``cells`` (k,): (k,) their upper bound on
         the chance of failing, (k,) its posterior mean, (k,) int the predicted stop of a
@@ -573,7 +575,7 @@ class InfoPerJoule(Strategy):
         self,
         observation: Observation,
         free: np.ndarray,
-        failures: FailureModel,
+        failures: MonotoneFailureModel,
         safe: np.ndarray,
         here: int,
         cell_distance: np.ndarray,

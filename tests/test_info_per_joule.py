@@ -14,9 +14,10 @@ from rover_sim.episode import Episode, grid_of, run_episode
 from rover_sim.sim.costs import leg_cost_prior
 from rover_sim.sim.rover import MGRU3
 from rover_sim.sim.soil import LUNAR_REGOLITH
+from strategies import costs
 from strategies.active import ActiveLearner
 from strategies.base import BudgetLeft, Leg, Observation, StrategyError, TerrainView
-from strategies.costs import FailureModel, max_slope_along_deg
+from strategies.costs import MonotoneFailureModel, max_slope_along_deg
 from strategies.info_per_joule import (
     InfoPerJoule,
     cells_along,
@@ -207,15 +208,111 @@ def test_the_learner_never_leaves_the_safe_set_while_it_holds_an_open_cell(small
     assert failure_upper_bound(failures, max(rough[here], rough[choice]), 2.0) <= 0.3
 
 
-def test_the_failure_bound_is_above_the_posterior_mean_and_shrinks_with_legs() -> None:
-    model = FailureModel(20.0)
-    assert model.posterior(5.0)[0] / sum(model.posterior(5.0)) == pytest.approx(model.probability(5.0))
-    before = failure_upper_bound(model, 5.0, 2.0)
-    assert before > model.probability(5.0)
-    model.update([5.0] * 10, [False] * 10)
-    assert model.posterior(5.0)[0] / sum(model.posterior(5.0)) == pytest.approx(model.probability(5.0))
-    assert failure_upper_bound(model, 5.0, 2.0) < before
-    assert failure_upper_bound(model, 5.0, 0.0) == pytest.approx(model.probability(5.0))
+# -- the failure model behind the safe set ------------------------------------------------
+
+ROUGHNESS_DEG = np.linspace(0.0, 40.0, 161)
+
+
+def _bounds(model: MonotoneFailureModel, confidence: float = 2.0) -> np.ndarray:
+    return np.array([failure_upper_bound(model, r, confidence) for r in ROUGHNESS_DEG])
+
+
+def test_with_no_legs_the_bound_is_the_priors_quantile() -> None:
+    """Drawn independently from the stated prior: location ~ N(limit, 3²) degrees,
+    log(scale) ~ N(log 3, 0.5²), the chance floor + (1 - 2 floor) · logistic."""
+    rng = np.random.default_rng(0)
+    location = 20.0 + costs.FAILURE_LOCATION_SD_DEG * rng.standard_normal(400_000)
+    scale = costs.FAILURE_PRIOR_WIDTH_DEG * np.exp(costs.FAILURE_LOG_SCALE_SD * rng.standard_normal(400_000))
+    floor = costs.FAILURE_PRIOR_FLOOR
+    model = MonotoneFailureModel(20.0)
+    for roughness in (0.0, 8.0, 12.0, 20.0, 26.0):
+        drawn = floor + (1 - 2 * floor) / (1 + np.exp(-(roughness - location) / scale))
+        for confidence in (0.0, 1.0, 2.0):
+            level = 0.5 * (1 + math.erf(confidence / math.sqrt(2)))
+            assert failure_upper_bound(model, roughness, confidence) == pytest.approx(
+                np.quantile(drawn, level), abs=0.01
+            )
+        assert model.probability(roughness) == pytest.approx(drawn.mean(), abs=0.01)
+    # The prior is centred on the physical prior's step.
+    assert model.probability(20.0) == pytest.approx(0.5, abs=0.01)
+    assert failure_upper_bound(model, math.inf, 2.0) == 1.0
+    # Without a physical prior the bound is the floor's on any drivable ground.
+    assert failure_upper_bound(MonotoneFailureModel(math.inf), 40.0, 2.0) == pytest.approx(floor, abs=0.005)
+
+
+def test_the_bound_rises_with_roughness_whatever_the_legs() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        model = MonotoneFailureModel(20.0)
+        roughness = rng.uniform(0.0, 35.0, 30)
+        model.update(list(roughness), list(rng.uniform(size=30) < 0.3))
+        for confidence in (0.0, 2.0):
+            assert np.all(np.diff(_bounds(model, confidence)) >= 0.0)
+        assert np.all(np.diff([model.probability(r) for r in ROUGHNESS_DEG]) >= 0.0)
+
+
+def test_safe_legs_at_a_roughness_lower_the_bound_there_below_and_near() -> None:
+    model = MonotoneFailureModel(20.0)
+    before = _bounds(model)
+    model.update([12.0] * 6, [False] * 6)
+    after = _bounds(model)
+    below = ROUGHNESS_DEG <= 12.0 + 1e-9
+    near = (ROUGHNESS_DEG > 12.0) & (ROUGHNESS_DEG <= 15.0)
+    assert np.all(after[below] < before[below])
+    assert np.all(after[near] < before[near])
+    assert (
+        failure_upper_bound(model, 12.0, 2.0)
+        < failure_upper_bound(MonotoneFailureModel(20.0), 12.0, 2.0) - 0.1
+    )
+    # More safe legs there lower it further; the mean falls too, and stays below the bound.
+    more = MonotoneFailureModel(20.0)
+    more.update([12.0] * 20, [False] * 20)
+    assert failure_upper_bound(more, 12.0, 2.0) < failure_upper_bound(model, 12.0, 2.0)
+    assert more.probability(12.0) < failure_upper_bound(more, 12.0, 2.0)
+
+
+def test_a_failure_at_a_roughness_raises_the_bound_there_and_above() -> None:
+    safe = MonotoneFailureModel(20.0)
+    safe.update([8.0, 10.0, 12.0], [False] * 3)
+    failed = MonotoneFailureModel(20.0)
+    failed.update([8.0, 10.0, 12.0, 12.0], [False, False, False, True])
+    before, after = _bounds(safe), _bounds(failed)
+    above = ROUGHNESS_DEG >= 12.0 - 1e-9
+    # Raised wherever the bound is not already at the curves' ceiling (1 - floor), and
+    # nowhere above lowered by more than the grid's rounding at that ceiling.
+    rising = above & (before < 0.95)
+    assert rising.sum() > 30 and np.all(after[rising] > before[rising])
+    assert np.all(after[above] >= before[above] - 1e-3)
+    assert failed.probability(12.0) > safe.probability(12.0)
+
+
+def test_the_safe_set_grows_past_the_priors_threshold_after_safe_legs_near_it(small_parabola) -> None:
+    """Roughness rises by 1.5 degrees a column. Under the prior the safe set stops at the
+    column whose one-cell legs' bound passes the threshold; legs driven safely up to it
+    carry the set beyond, over ground no leg has crossed."""
+    grid = grid_of(small_parabola)
+    lookup = grid.index_of_cells()
+    rough = 1.5 * grid.cells[:, 1].astype(np.float64)
+    view = TerrainView(np.zeros(grid.size), np.zeros(grid.size), np.zeros(grid.size), rough)
+    strategy = InfoPerJoule(risk_threshold=0.3, max_slope_deg=20.0)
+    start = lookup[(5, 0)]
+    strategy.reset(grid, grid.xy_m[start], np.random.default_rng(0))
+    prior = MonotoneFailureModel(20.0)
+    threshold_deg = max(r for r in ROUGHNESS_DEG if failure_upper_bound(prior, r, 2.0) <= 0.3)
+    # Drive east along the row, up to the last column the prior lets in, and back and forth there.
+    last = int(threshold_deg // 1.5)
+    path = [lookup[(5, c)] for c in range(last + 1)] + [lookup[(5, last - 1)], lookup[(5, last)]] * 3
+    legs = [_leg(grid, a, b) for a, b in zip(path[:-1], path[1:], strict=True)]
+    observation = _observation(grid, np.ones(grid.size), view, here=path[-1], legs=legs)
+    known = strategy.known_safe(observation)
+    assert rough[known].max() <= threshold_deg
+    under_prior = strategy.safe_set(observation, prior)
+    assert rough[under_prior].max() <= threshold_deg
+    learned = strategy._failure_model(observation, strategy._cost_model(observation))
+    grown = strategy.safe_set(observation, learned)
+    assert np.all(grown >= under_prior)
+    assert rough[grown].max() > threshold_deg + 1.0, "safe legs near the threshold did not widen the set"
+    assert not grown.all()
 
 
 # -- the receding horizon ------------------------------------------------------------------
