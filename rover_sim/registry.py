@@ -315,12 +315,18 @@ def register(kind: str, name: str, target: str | Any, description: str = "", **p
 
 def plugin_label(kind: str, spec: str, options: Mapping[str, Any] | None = None) -> str:
     """How tables and figures name the ``kind`` plugin ``spec`` run with ``options``: its
-    ``label`` template filled with the options, else its name (a path spec: the part after ':')."""
+    ``label`` template filled with the options (an option its ``label_values`` names reads as
+    the word given for its value, else as nothing), else its name (a path spec: the part
+    after ':')."""
     plugin = KINDS[kind].plugins().get(spec)
     template = None if plugin is None else plugin.presentation.get("label")
     if template:
+        values = dict(options or {})
+        # An option that reads as a word only at some values (cost_aware's risk_model off).
+        for name, words in (plugin.presentation.get("label_values") or {}).items():
+            values[name] = words.get(values.get(name), "")
         try:
-            return str(template).format(**dict(options or {}))
+            return str(template).format(**values)
         except (KeyError, IndexError, ValueError):
             pass  # an option the template names is missing: fall back to the name
     return spec.rpartition(":")[2]

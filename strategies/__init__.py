@@ -8,7 +8,8 @@ resolves them, and also loads user strategies given as ``package.module:Class`` 
 from strategies.base import Grid, Observation, Strategy, StrategyError
 
 #: Built-in strategy plugins: name -> ("module:attribute", one line for `rover-sim list`, how
-#: tables and figures show it: {"label": a template over its options, "labels": their order}).
+#: tables and figures show it: {"label": a template over its options, "label_values": what an
+#: option's value reads as in it (other values: nothing), "labels": their order}).
 #: Tables list them in this order; new ones go last, so that older tables keep theirs.
 BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
     "snake": (
@@ -29,13 +30,17 @@ BUILTINS: dict[str, tuple[str, str, dict[str, object]]] = {
     "variance_per_cost": (
         "strategies.cost_aware:VariancePerCost",
         "the follow-up paper's baseline: variance over the predicted cost of the leg (option: horizon)",
-        {"label": "var/cost"},
+        {"label": "var/cost-{horizon}", "labels": ["var/cost-global", "var/cost-local", "var/cost-nn"]},
     ),
     "cost_aware": (
         "strategies.cost_aware:CostAware",
         "uncertainty reduction per predicted joule, risky legs refused "
         "(options: horizon, cost_weight, risk_limit, slip_limit, max_slope_deg, risk_model, neighbourhood)",
-        {"label": "cost-aware"},
+        {
+            "label": "cost-aware{risk_model}{neighbourhood}",
+            "label_values": {"risk_model": {False: " no-risk"}, "neighbourhood": {"sum": " sum"}},
+            "labels": ["cost-aware", "cost-aware no-risk", "cost-aware sum"],
+        },
     ),
     "lawnmower": (
         "strategies.science_blind:Lawnmower",

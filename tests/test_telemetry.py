@@ -337,8 +337,14 @@ def test_metrics_from_a_physics_log_equal_metrics_json(physics_run):
         "failed_legs",
     }
     assert "physical_distance_m" in rebuilt["convergence"]
+    # The error by roughness needs the terrain's raster, which the log does not hold; the
+    # report says so and leaves it out, with its null reasons.
+    unrebuilt = ("rms_by_roughness.",)
     for key, value in rebuilt.items():
-        assert value == document[key], key
+        expected = document[key]
+        if key == "null_reasons":
+            expected = {k: v for k, v in expected.items() if not k.startswith(unrebuilt)}
+        assert value == expected, key
 
 
 def _fake_scene(time_s: float) -> SimpleNamespace:
