@@ -60,11 +60,7 @@ class ActiveLearner(Strategy):
     def propose(self, observation: Observation) -> tuple[float, float]:
         grid = observation.grid
         # Cells the rover failed to reach are avoided, unless nothing else is left.
-        free = observation.open_mask
-        if not free.any():
-            free = ~observation.sampled_mask
-        if not free.any():
-            raise StrategyError("every planning cell has been sampled; ask for fewer samples")
+        free = observation.candidate_mask()
         here = grid.nearest(observation.position_xy_m)
         if observation.step == 0 and free[here]:
             return self._xy(here)

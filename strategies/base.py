@@ -9,6 +9,7 @@ this rover and soil. It never sees the model, the true science, or the physics i
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
@@ -26,6 +27,8 @@ __all__ = [
     "Strategy",
     "StrategyError",
     "TerrainView",
+    "check_count",
+    "check_number",
 ]
 
 #: The paper's nearest-neighbour radius r_NN = sqrt(3) * Δr: the 8-connected neighbours
@@ -265,6 +268,20 @@ class Observation:
         """(m,) bool: cells neither sampled nor found unreachable."""
         return ~self.sampled_mask & ~self.blocked_mask
 
+    def candidate_mask(self) -> np.ndarray:
+        """(m,) bool: the cells a strategy may propose: the open ones (`open_mask`), or,
+        once none is left, every unsampled cell (an unreachable one may be tried again).
+
+        Raises:
+            StrategyError: every planning cell has been sampled.
+        """
+        free = self.open_mask
+        if not free.any():
+            free = ~self.sampled_mask
+        if not free.any():
+            raise StrategyError("every planning cell has been sampled; ask for fewer samples")
+        return free
+
 
 class Strategy(ABC):
     """Chooses waypoints. ``reset`` once per run, then ``propose`` once per sample.
@@ -293,3 +310,47 @@ class Strategy(ABC):
     def options(self) -> dict[str, object]:
         """The options that define this strategy, for run records."""
         return {}
+
+
+def check_number(
+    name: str,
+    value: object,
+    *,
+    low: float,
+    high: float = math.inf,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a float within [low, high] (``low_open``/``high_open`` exclude a bound;
+    an unbounded ``high`` admits infinity unless it is open), else a `StrategyError` that
+    names the option, the accepted range and the value."""
+    if math.isinf(high):
+        accepted = f"{'a finite number' if high_open else 'a number'} {'>' if low_open else '>='} {low:g}"
+    else:
+        accepted = f"a number in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    wrong = StrategyError(f"{name} must be {accepted}, got {value!r}")
+    if isinstance(value, bool):
+        raise wrong
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise wrong from None
+    below = number <= low if low_open else number < low
+    above = number >= high if high_open else number > high
+    if math.isnan(number) or below or above:
+        raise wrong
+    return number
+
+
+def check_count(name: str, value: object, *, low: int) -> int:
+    """``value`` as a whole number >= ``low``, else a `StrategyError` naming it."""
+    wrong = StrategyError(f"{name} must be a whole number >= {low}, got {value!r}")
+    if isinstance(value, bool):
+        raise wrong
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise wrong from None
+    if not math.isfinite(number) or number != int(number) or number < low:
+        raise wrong
+    return int(number)

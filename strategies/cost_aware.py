@@ -28,7 +28,7 @@ from collections.abc import Callable
 import numpy as np
 
 from strategies.active import HORIZON_RADIUS_CELLS, lattice_distance, nearest_ring, open_neighbours
-from strategies.base import Observation, Strategy, StrategyError
+from strategies.base import Observation, Strategy, StrategyError, check_number
 from strategies.costs import FailureModel, LegCostModel, leg_grade, max_slope_along_deg
 
 __all__ = ["NEIGHBOURHOODS", "CostAware", "VariancePerCost"]
@@ -40,19 +40,6 @@ __all__ = ["NEIGHBOURHOODS", "CostAware", "VariancePerCost"]
 #: the same variance inside at a corner, 2/9 beside the crater's gaps), kept to reproduce
 #: the runs made with it.
 NEIGHBOURHOODS = ("mean", "sum")
-
-
-def _check_number(name: str, value: object, *, low: float, low_open: bool = False) -> float:
-    wrong = StrategyError(f"{name} must be a number {'>' if low_open else '>='} {low:g}, got {value!r}")
-    if isinstance(value, bool):
-        raise wrong
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise wrong from None
-    if not np.isfinite(number) and number != np.inf or number < low or (low_open and number == low):
-        raise wrong
-    return number
 
 
 class VariancePerCost(Strategy):
@@ -81,12 +68,7 @@ class VariancePerCost(Strategy):
     # -- shared with CostAware ---------------------------------------------------------
 
     def _free(self, observation: Observation) -> np.ndarray:
-        free = observation.open_mask
-        if not free.any():
-            free = ~observation.sampled_mask
-        if not free.any():
-            raise StrategyError("every planning cell has been sampled; ask for fewer samples")
-        return free
+        return observation.candidate_mask()
 
     def _model(self, observation: Observation) -> LegCostModel:
         if self.costs is None:
@@ -232,10 +214,10 @@ class CostAware(VariancePerCost):
             )
         self.risk_model = bool(risk_model)
         self.neighbourhood = neighbourhood
-        self.cost_weight = _check_number("cost_weight", cost_weight, low=0.0)
-        self.risk_limit = _check_number("risk_limit", risk_limit, low=0.0, low_open=True)
-        self.slip_limit = _check_number("slip_limit", slip_limit, low=0.0, low_open=True)
-        self.max_slope_deg = None if max_slope_deg is None else _check_number(
+        self.cost_weight = check_number("cost_weight", cost_weight, low=0.0)
+        self.risk_limit = check_number("risk_limit", risk_limit, low=0.0, low_open=True)
+        self.slip_limit = check_number("slip_limit", slip_limit, low=0.0, low_open=True)
+        self.max_slope_deg = None if max_slope_deg is None else check_number(
             "max_slope_deg", max_slope_deg, low=0.0, low_open=True
         )  # fmt: skip
 

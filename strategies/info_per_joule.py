@@ -59,7 +59,7 @@ from typing import ClassVar
 import numpy as np
 
 from strategies.active import HORIZON_RADIUS_CELLS, lattice_distance, nearest_ring, open_neighbours
-from strategies.base import Grid, Observation, Strategy, StrategyError, TerrainView
+from strategies.base import Grid, Observation, Strategy, StrategyError, TerrainView, check_count, check_number
 from strategies.costs import LegCostModel, MonotoneFailureModel, leg_grade, max_slope_along_deg
 
 __all__ = [
@@ -207,37 +207,6 @@ def expected_information(
     return (1.0 - chance) * gain[targets] + chance * (1.0 - tip_over_share) * gain[stops]
 
 
-def _check_real(
-    name: str, value: object, *, low: float, high: float, low_open: bool, high_open: bool
-) -> float:
-    interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
-    wrong = StrategyError(f"{name} must be a number in {interval}, got {value!r}")
-    if isinstance(value, bool):
-        raise wrong
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise wrong from None
-    below = number <= low if low_open else number < low
-    above = number >= high if high_open else number > high
-    if math.isnan(number) or below or above:
-        raise wrong
-    return number
-
-
-def _check_count(name: str, value: object, *, low: int) -> int:
-    wrong = StrategyError(f"{name} must be a whole number >= {low}, got {value!r}")
-    if isinstance(value, bool):
-        raise wrong
-    try:
-        number = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise wrong from None
-    if not math.isfinite(number) or number != int(number) or number < low:
-        raise wrong
-    return int(number)
-
-
 class InfoPerJoule(Strategy):
     """Expected information (the fall of the integrated variance) per expected joule, in a
     safe set that grows from legs driven safely, with energy kept for a few more samples.
@@ -280,19 +249,19 @@ class InfoPerJoule(Strategy):
                 f"unknown horizon {horizon!r}; expected one of {', '.join(HORIZON_RADIUS_CELLS)}"
             )
         self.horizon = horizon
-        self.risk_threshold = _check_real(
+        self.risk_threshold = check_number(
             "risk_threshold", risk_threshold, low=0.0, high=1.0, low_open=True, high_open=False
         )
-        self.confidence = _check_real(
+        self.confidence = check_number(
             "confidence", confidence, low=0.0, high=math.inf, low_open=False, high_open=True
         )
-        self.reserve_samples = _check_count("reserve_samples", reserve_samples, low=1)
+        self.reserve_samples = check_count("reserve_samples", reserve_samples, low=1)
         if max_slope_deg is not None:
-            max_slope_deg = _check_real(
+            max_slope_deg = check_number(
                 "max_slope_deg", max_slope_deg, low=0.0, high=math.inf, low_open=True, high_open=False
             )
         self.max_slope_deg = max_slope_deg
-        self.hedge = _check_real("hedge", hedge, low=0.0, high=1.0, low_open=False, high_open=False)
+        self.hedge = check_number("hedge", hedge, low=0.0, high=1.0, low_open=False, high_open=False)
 
     def options(self) -> dict[str, object]:
         return {
@@ -519,11 +488,7 @@ class InfoPerJoule(Strategy):
 
     def propose(self, observation: Observation) -> tuple[float, float]:
         grid = observation.grid
-        free = observation.open_mask
-        if not free.any():
-            free = ~observation.sampled_mask
-        if not free.any():
-            raise StrategyError("every planning cell has been sampled; ask for fewer samples")
+        free = observation.candidate_mask()
         costs = self._cost_model(observation)
         failures = self._failure_model(observation, costs)
         safe = self.safe_set(observation, failures)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from strategies.base import Grid, Observation, Strategy, StrategyError
+from strategies.base import Grid, Observation, Strategy, StrategyError, check_number
 from strategies.costs import LegCostModel, leg_grade
 
 __all__ = [
@@ -220,15 +220,7 @@ class Lawnmower(_PathStrategy):
         max_samples: int | None = None,
     ) -> None:
         super().__init__(stride=stride)
-        wrong = StrategyError(f"reserve_fraction must be a number in [0, 1), got {reserve_fraction!r}")
-        if isinstance(reserve_fraction, bool):
-            raise wrong
-        try:
-            fraction = float(reserve_fraction)
-        except (TypeError, ValueError):
-            raise wrong from None
-        if not 0.0 <= fraction < 1.0:  # NaN fails this too
-            raise wrong
+        fraction = check_number("reserve_fraction", reserve_fraction, low=0.0, high=1.0, high_open=True)
         if max_samples is not None and (
             not isinstance(max_samples, (int, float, np.integer, np.floating))
             or isinstance(max_samples, bool)

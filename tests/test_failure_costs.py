@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rover_sim.episode import Episode, Move
-from rover_sim.episode.budget import Budget, PowerModel
+from rover_sim.episode.budget import Budget
 from rover_sim.episode.leg import LegReport
 from rover_sim.errors import UserError
 from rover_sim.registry import make_terrain
@@ -19,17 +19,8 @@ from rover_sim.runs.run import execute, physics_ground, start_run
 from rover_sim.sim.costs import leg_cost_prior
 from rover_sim.sim.soil import LUNAR_REGOLITH, drawn_soil, make_soil
 from strategies.base import Observation, Strategy
+from tests.test_budget import POWER
 
-POWER = PowerModel(
-    motor_efficiency=0.8,
-    gear_efficiency=0.5,
-    motor_no_load_w=1.0,
-    hotel_w=10.0,
-    measurement_time_s=30.0,
-    measurement_w=2.0,
-    computer_flop_per_s=1e6,
-    computer_w=4.0,
-)
 RAMP = {"terrain": "ramp", "terrain_options": {"slope_deg": 5.0, "grid_size": 5}, "render": False}
 
 
