@@ -12,6 +12,7 @@ import pytest
 
 from rover_sim.cli import main
 from rover_sim.episode.metrics import NULL_REASONS_KEY, distance_3d, null_non_finite
+from rover_sim.records.report import rebuildable_reasons
 from rover_sim.sim.physics import PhysicsMover
 from terrains.base import Raster, fill_holes, terrain_from_rasters
 from terrains.geotiff import write_geotiff
@@ -124,7 +125,7 @@ def test_a_physics_run_that_stops_over_a_hole_keeps_its_metrics(tmp_path):
     assert main(["report", str(out)]) == 0
     report = json.loads((out / "report" / "metrics.json").read_text())
     assert report["grid_distance_3d_m"] == document["grid_distance_3d_m"]
-    assert report[NULL_REASONS_KEY] == document[NULL_REASONS_KEY]
+    assert report[NULL_REASONS_KEY] == rebuildable_reasons(document[NULL_REASONS_KEY])
 
 
 def test_a_geotiff_grid_keeps_a_spacing_of_ground_beyond_its_cells(tmp_path: Path):

@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 
 from rover_sim.episode import EpisodeCallback, run_episode
 from rover_sim.records.recorder import McapRecorder
-from rover_sim.records.report import metrics_from_log, read_run
+from rover_sim.records.report import metrics_from_log, read_run, rebuildable_reasons
 from rover_sim.records.schemas import IMAGE_FORMATS, SCHEMAS, TOPIC_SCHEMAS
 from rover_sim.registry import make_model, make_strategy, make_terrain
 from rover_sim.runs.options import RunConfig
@@ -337,13 +337,9 @@ def test_metrics_from_a_physics_log_equal_metrics_json(physics_run):
         "failed_legs",
     }
     assert "physical_distance_m" in rebuilt["convergence"]
-    # The error by roughness needs the terrain's raster, which the log does not hold; the
-    # report says so and leaves it out, with its null reasons.
-    unrebuilt = ("rms_by_roughness.",)
+    # The error by roughness needs the terrain's raster, which the log does not hold.
     for key, value in rebuilt.items():
-        expected = document[key]
-        if key == "null_reasons":
-            expected = {k: v for k, v in expected.items() if not k.startswith(unrebuilt)}
+        expected = rebuildable_reasons(document[key]) if key == "null_reasons" else document[key]
         assert value == expected, key
 
 

@@ -45,7 +45,18 @@ from rover_sim.records.schemas import (
     VARIANCE_TOPIC,
 )
 
-__all__ = ["RunLog", "read_run", "metrics_from_log"]
+__all__ = ["NOT_REBUILT", "RunLog", "read_run", "metrics_from_log", "rebuildable_reasons"]
+
+#: The metrics a report rebuilt from the log leaves out, with their null reasons: the error
+#: by roughness needs the terrain's elevation raster, which the log does not hold.
+NOT_REBUILT = ("rms_by_roughness",)
+
+
+def rebuildable_reasons(reasons: dict[str, str]) -> dict[str, str]:
+    """A run's null reasons less those of the metrics a report cannot rebuild (`NOT_REBUILT`):
+    what a report rebuilt from the log says of the same run."""
+    return {key: why for key, why in reasons.items() if key.split(".")[0] not in NOT_REBUILT}
+
 
 #: What the mcap reader raises on a file that stops short: EndOfFile (an McapError) where a
 #: record or chunk is cut off, struct.error where a fixed-size field (the magic, a length)
