@@ -46,6 +46,7 @@ __all__ = [
     "map_product",
     "map_seed",
     "orbital_map",
+    "rough_slope_deg",
     "terrain_view",
 ]
 
@@ -268,7 +269,7 @@ def _slope_gradient(terrain: Terrain, elevation: Raster) -> tuple[np.ndarray, np
     return gradients[0], gradients[1]
 
 
-def _rough_slope_deg(terrain: Terrain, raster: Raster) -> np.ndarray:
+def rough_slope_deg(terrain: Terrain, raster: Raster) -> np.ndarray:
     """(m,) the 90th percentile of the map's own slopes (at its pixel spacing) within each
     cell's square (one grid spacing on a side), degrees; NaN where the square has no data."""
     grad_y, grad_x = np.gradient(raster.values, raster.dy_m, raster.dx_m)
@@ -307,7 +308,7 @@ def terrain_view(terrain: Terrain, elevation_map: Raster | None = None) -> Terra
     aspect = np.degrees(np.arctan2(-grad_x, -grad_y)) % 360.0
     aspect = np.where(slope < 0.01, 0.0, aspect)
     aspect = np.where(np.isfinite(slope), aspect, np.nan)
-    rough = _rough_slope_deg(terrain, heights)
+    rough = rough_slope_deg(terrain, heights)
     for values in (elevation, slope, aspect, rough):
         values.setflags(write=False)
     return TerrainView(elevation_m=elevation, slope_deg=slope, aspect_deg=aspect, rough_slope_deg=rough)

@@ -25,7 +25,7 @@ from rover_sim.episode.metrics import (
     rms_by_roughness,
     slip_null_reasons,
 )
-from rover_sim.episode.orbital import _rough_slope_deg, map_seed, orbital_map, terrain_view
+from rover_sim.episode.orbital import map_seed, orbital_map, rough_slope_deg, terrain_view
 from rover_sim.errors import UserError
 from rover_sim.files import write_json_atomic, write_npz_atomic
 from rover_sim.records.metrics_file import (
@@ -144,7 +144,7 @@ def metrics_record(
         driven_m=spent["driven_distance_m"],
     )
     by_roughness, roughness_reasons = rms_by_roughness(
-        result.final_mean, terrain.truth, _rough_slope_deg(terrain, terrain.elevation)
+        result.final_mean, terrain.truth, rough_slope_deg(terrain, terrain.elevation)
     )
     reasons.update(over_budget_reasons)
     reasons.update({f"rms_by_roughness.{key}": why for key, why in roughness_reasons.items()})
