@@ -159,8 +159,9 @@ class CostAware(VariancePerCost):
     their mean, so a cell at the edge or beside a gap is not worth less for having fewer
     neighbours: `neighbourhood_variance`), expected over the leg's outcome: a leg that
     fails (`strategies.costs.FailureModel`, learned from the legs so far) brings nothing
-    new and costs the time a failure takes. The score is that expected reduction over the
-    expected cost (energy in J; metres in grid mode) raised to ``cost_weight``.
+    new and costs the time a failure takes, and the extraction the mission's rules charge
+    (`failure_energy_j`). The score is that expected reduction over the expected cost
+    (energy in J; metres in grid mode) raised to ``cost_weight``.
 
     A leg is refused when its predicted chance of failing exceeds ``risk_limit``, its
     predicted steady slip (`strategies.costs.LegCostModel`) exceeds ``slip_limit``, it ends
@@ -294,8 +295,7 @@ class CostAware(VariancePerCost):
         if self.risk_model:
             chance, slip = self.risk(observation, pool, costs, grades)
             safe = (chance <= self.risk_limit) & (slip <= self.slip_limit)
-            failure_j = 0.0 if costs.prior is None else self.FAILURE_OVERHEADS * costs.prior.per_leg_j
-            cost = cost + chance * failure_j
+            cost = cost + chance * self.failure_energy_j(observation, costs)
         else:
             chance = slip = np.zeros(len(pool))
             safe = np.ones(len(pool), dtype=bool)
@@ -309,6 +309,17 @@ class CostAware(VariancePerCost):
         reduction = self.neighbourhood_variance(observation)[pool] * (1.0 - chance)
         score = np.where(safe, reduction / np.maximum(cost, 1e-12) ** self.cost_weight, -np.inf)
         return self._xy(int(pool[int(np.argmax(score))]))
+
+    def failure_energy_j(self, observation: Observation, costs: LegCostModel) -> float:
+        """What a failed leg costs beyond the leg itself, J (0 in grid mode, where a leg
+        costs metres): ``FAILURE_OVERHEADS`` of the prior's per-leg energy (the stuck
+        check and coming to rest), plus the mission's extraction (`FailureCost`: the
+        hotel load over the extraction time). A tip-over that ends the mission is priced
+        like any failure: this score has no model of what the rest of a mission is worth
+        (`info_per_joule` has)."""
+        if costs.prior is None:
+            return 0.0
+        return self.FAILURE_OVERHEADS * costs.prior.per_leg_j + observation.failure_cost.extraction_j
 
     def neighbourhood_variance(self, observation: Observation) -> np.ndarray:
         """(m,) the reduction a sample at each cell is scored by (before its chance of

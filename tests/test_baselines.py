@@ -14,8 +14,18 @@ import pytest
 from rover_sim.episode import grid_of, run_episode
 from rover_sim.episode.budget import Budget
 from rover_sim.registry import make_strategy
-from strategies.base import BudgetLeft, Grid, Leg, LegCostPrior, Observation, StrategyError, TerrainView
+from strategies.base import (
+    BudgetLeft,
+    FailureCost,
+    Grid,
+    Leg,
+    LegCostPrior,
+    Observation,
+    StrategyError,
+    TerrainView,
+)
 from strategies.cost_aware import CostAware, VariancePerCost
+from strategies.costs import LegCostModel
 from strategies.science_blind import Lawnmower, snake_path
 from tests.conftest import NearestNeighbourModel
 
@@ -440,6 +450,25 @@ def test_the_chance_of_failing_lowers_the_reduction_and_adds_the_failure_cost():
     reduction[west] = 1.5
     assert choice(dear) == east
     assert choice(dear, risk_model=False) == west
+
+
+def test_cost_aware_prices_the_extraction_a_failed_leg_costs():
+    # As above: west 11 deg rough (chance of failing 0.275), east level (0.029); a leg of
+    # 1 m costs 110 J and a failure 6 x 10 J more. West's 1.6 x 0.725 = 1.16 over
+    # 110 + 0.275 x 60 = 126.5 J beats east's 0.971 over 111.7 J. An extraction of 1 kJ
+    # (the hotel load over it) makes west 1.16 over 401.5 J against east's 0.971 over
+    # 140.7 J: east. Without the risk model the extraction is not priced.
+    grid = _grid(5, 5)
+    here, west, east = _at(grid, 2, 2), _at(grid, 2, 1), _at(grid, 2, 3)
+    reduction = np.full(grid.size, 0.01)
+    reduction[west], reduction[east] = 1.6, 1.0
+    view = _view(grid, rough={(2, 1): 11.0})
+    free = _observation(grid, np.ones(grid.size), here=here, view=view, prior=PRIOR)
+    dear = dataclasses.replace(free, failure_cost=FailureCost(extraction_s=10.0, extraction_j=1000.0))
+    assert _choose(_GivenReduction(reduction, horizon="nn"), free) == west
+    assert _choose(_GivenReduction(reduction, horizon="nn"), dear) == east
+    assert _choose(_GivenReduction(reduction, horizon="nn", risk_model=False), dear) == west
+    assert CostAware().failure_energy_j(dear, LegCostModel(PRIOR)) == pytest.approx(1060.0)
 
 
 # -- cost_aware with the risk model off; variance_per_cost's horizons ---------------------------
