@@ -20,6 +20,11 @@ BUILTINS: dict[str, tuple[str, ...]] = {
         "terrains.analytic:ramp",
         "a plane at slope_deg (default 15) rising east; 40 m square, 11x11 grid: a mobility test bed",
     ),
+    "random-field": (
+        "terrains.analytic:random_field",
+        "a Gaussian-process draw per field_seed (train or test split), the ground and the field; "
+        "40 m square, 21x21 grid",
+    ),
     "lunar-3km": (
         "terrains.lunar:lunar_3km",
         "generated polar crater swath, 3 km, 13x13 grid at 250 m; hydroxyl-like field",

@@ -362,3 +362,26 @@ def test_campaign_lockstep_default_is_the_campaign_modules():
 
     arguments = _parser().parse_args(["campaign", "c.toml", "--out", "o"])
     assert arguments.lockstep == DEFAULT_LOCKSTEP
+
+
+def test_a_random_field_is_a_terrain_a_run_takes_with_its_options(tmp_path):
+    result = rover_sim(
+        "run", "--terrain", "random-field", "--terrain-option", "field_seed=7", "--terrain-option", "split=test",
+        "--mode", "grid", "--samples", "14", "--no-render", "--quiet", "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["terrain"] == "random-field(field_seed=7, split=test)"
+    assert_user_error(
+        rover_sim(
+            "run",
+            "--terrain",
+            "random-field",
+            "--terrain-option",
+            "split=val",
+            "--out",
+            str(tmp_path / "bad"),
+        ),
+        "unknown split 'val'; expected one of train, test",
+    )
+    assert not (tmp_path / "bad").exists()

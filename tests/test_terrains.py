@@ -103,3 +103,68 @@ def test_bad_terrain_options_name_the_value():
         make_terrain("parabola", grid_size=2)
     with pytest.raises(TerrainError, match="metres_per_unit"):
         make_terrain("townsend", metres_per_unit=-1.0)
+
+
+# -- the random-field family: a new world per seed ---------------------------------------------
+
+
+def _field(seed: int, split: str = "train", **options) -> np.ndarray:  # type: ignore[no-untyped-def]
+    return make_terrain("random-field", field_seed=seed, split=split, resolution_m=2.0, **options).truth
+
+
+def test_a_random_field_is_the_same_for_its_seed_and_split_and_new_for_any_other():
+    np.testing.assert_array_equal(_field(3), _field(3))
+    fields = [_field(seed, split) for split in ("train", "test") for seed in range(30)]
+    distinct = {field.tobytes() for field in fields}
+    assert len(distinct) == len(fields)
+    # Independent draws: no training field is close to a test field, as no two draws are.
+    train, test = np.array(fields[:30]), np.array(fields[30:])
+    correlation = np.corrcoef(np.vstack([train, test]))[:30, 30:]
+    assert np.max(np.abs(correlation)) < 0.9
+
+
+def test_a_random_field_is_a_draw_from_its_prior():
+    # Zero mean and unit variance at any point, over draws: here the grid's centre and a
+    # corner over 300 training fields (4 sigma limits).
+    draws = np.array([_field(seed) for seed in range(300)])
+    for point in (draws[:, 220], draws[:, 0]):
+        assert abs(point.mean()) < 4 / np.sqrt(300)
+        assert abs(point.var() - 1.0) < 4 * np.sqrt(2 / 300)
+
+    # A shorter length scale varies faster from cell to cell.
+    def roughness(scale: float) -> float:
+        cells = np.array(
+            [_field(s, length_scale_min_units=scale, length_scale_max_units=scale) for s in range(40)]
+        )
+        grid = cells.reshape(40, 21, 21)
+        return float(np.mean(np.abs(np.diff(grid, axis=2))))
+
+    assert roughness(0.25) > 2 * roughness(0.75)
+
+
+def test_a_random_fields_ground_is_the_field_at_its_steepest_slope():
+    terrain = make_terrain("random-field", field_seed=4, max_slope_deg=12.0)
+    assert terrain.max_slope_deg() == pytest.approx(12.0, abs=0.05)
+    heights = terrain.height_at(terrain.grid_xy_m)
+    # The ground is the field times one positive scale.
+    scale = np.polyfit(terrain.truth, heights - heights.mean(), 1)[0]
+    assert scale > 0
+    np.testing.assert_allclose(
+        heights - heights.mean(), scale * (terrain.truth - terrain.truth.mean()), atol=1e-9
+    )
+
+
+@pytest.mark.parametrize(
+    ("options", "named"),
+    [
+        ({"split": "validation"}, "unknown split 'validation'; expected one of train, test"),
+        ({"field_seed": -1}, "field_seed must be a non-negative integer, got -1"),
+        ({"field_seed": 1.5}, "field_seed must be a non-negative integer, got 1.5"),
+        ({"length_scale_min_units": 0.5, "length_scale_max_units": 0.2}, "must be at least"),
+        ({"max_slope_deg": 50}, "max_slope_deg must be in (0, 45) degrees, got 50.0"),
+    ],
+)
+def test_bad_random_field_options_name_the_value(options, named):
+    with pytest.raises(TerrainError) as error:
+        make_terrain("random-field", **options)
+    assert named in str(error.value)
