@@ -47,6 +47,13 @@ class Model(ABC):
         """
         return None
 
+    def prior_variance(self) -> float | None:
+        """The latent function's prior variance at one point under the model's current
+        hyperparameters (what `predict` gives far from every sample), or None (the
+        default) if the model has no such number. An environment's reward counts the
+        variance left as a fraction of it (`rover_sim.envs.task`)."""
+        return None
+
     def options(self) -> dict[str, object]:
         """The options that define this model, for run records."""
         return {}

@@ -33,9 +33,16 @@ import math
 import warnings
 from collections.abc import Iterator
 
-import gpytorch
 import numpy as np
 import torch
+
+with warnings.catch_warnings():
+    # gpytorch calls torch.jit.script when imported, which torch deprecates: not ours to
+    # fix, and it would clutter every checker run that records warnings.
+    warnings.filterwarnings(
+        "ignore", message=r"`torch\.jit\.script` is deprecated", category=DeprecationWarning
+    )
+    import gpytorch
 from gpytorch.utils.warnings import GPInputWarning
 from linear_operator.utils.errors import NanError, NotPSDError
 
@@ -374,6 +381,13 @@ class GPModel(Model):
             "lengthscales": model.covar_module.base_kernel.lengthscale.detach().numpy().ravel().tolist(),
             "noise": float(model.likelihood.noise.detach()),
         }
+
+    def prior_variance(self) -> float | None:
+        """The fitted outputscale: the squared-exponential kernel's variance at zero
+        distance, which bounds `predict`'s variance (None before `fit`)."""
+        if self._model is None:
+            return None
+        return float(self.hyperparameters()["outputscale"])  # type: ignore[arg-type]
 
     def _fit_reference(self, X: np.ndarray, y: np.ndarray) -> None:
         train_x = torch.from_numpy(X)

@@ -5,10 +5,10 @@ environment, and print their metrics side by side.
     python scripts/env_rollout.py --mode grid --terrain townsend --seeds 0 1 2 3
     python scripts/env_rollout.py --smoke               # seconds: CI runs this
 
-The random policy moves to a random one of the 8 neighbouring cells the map has (the
-environment's ``action_mask``); the learner is the ``active`` strategy plugin, driven with
-"cell" actions (`rover_sim.envs.task.StrategyPolicy`), which takes the samples
-``rover-sim run --strategy active --horizon nn`` takes with the same seed.
+Both start from the seed samples the environment takes (those of the paper's learner).
+The random policy then moves to a random one of the 8 neighbouring cells the map has that
+it has not sampled (the environment's ``action_mask``); the learner is the ``active``
+strategy plugin, driven with "cell" actions (`rover_sim.envs.task.StrategyPolicy`).
 """
 
 from __future__ import annotations

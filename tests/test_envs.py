@@ -7,22 +7,20 @@ import json
 import warnings
 from pathlib import Path
 
+import gymnasium  # the rl extra's, in the test extra too: a missing one fails, not skips
 import numpy as np
 import pytest
 from absl.testing import absltest
 from dm_env import test_utils
+from gymnasium.utils.env_checker import check_env
 
+from rover_sim.envs.dm import ExploreEnvironment
+from rover_sim.envs.gym import ENV_ID, ExploreEnv
+from rover_sim.envs.task import MOVES, StrategyPolicy
 from rover_sim.errors import UserError
+from rover_sim.registry import make_strategy
 from rover_sim.runs.options import RunConfig
 from rover_sim.runs.run import execute
-
-gymnasium = pytest.importorskip("gymnasium")
-from gymnasium.utils.env_checker import check_env  # noqa: E402
-
-from rover_sim.envs.dm import ExploreEnvironment  # noqa: E402
-from rover_sim.envs.gym import ENV_ID, ExploreEnv  # noqa: E402
-from rover_sim.envs.task import MOVES, StrategyPolicy  # noqa: E402
-from rover_sim.registry import make_strategy  # noqa: E402
 
 GRID = {"mode": "grid", "terrain": "parabola", "samples": 12, "seed_samples": 3}
 #: A short drive: the parabola shrunk to a quarter, a few legs.
@@ -32,18 +30,15 @@ VOLATILE = {"wall_seconds", "fit_seconds", "predict_seconds", "wall_s", "strateg
 
 
 def _checked(**options) -> ExploreEnv:  # type: ignore[no-untyped-def]
-    """Gymnasium's check_env on the registered environment, with every warning of
-    Gymnasium's an error but the two it gives any unbounded Box (the model's mean and
-    variance have no bound)."""
+    """Gymnasium's check_env on the registered environment, every warning of Gymnasium's
+    an error."""
     import rover_sim  # noqa: F401  (registers the id)
 
     env = gymnasium.make(ENV_ID, disable_env_checker=True, **options).unwrapped
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env)
-    problems = [
-        str(w.message) for w in caught if "WARN" in str(w.message) and "infinity" not in str(w.message)
-    ]
+    problems = [str(w.message) for w in caught if "WARN" in str(w.message)]
     assert not problems, problems
     return env
 
@@ -73,7 +68,7 @@ assert env.metadata["render_modes"] == ["rgb_array", "human"], env.metadata
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     check_env(env)
-problems = [str(w.message) for w in caught if "WARN" in str(w.message) and "infinity" not in str(w.message)]
+problems = [str(w.message) for w in caught if "WARN" in str(w.message)]
 assert not problems, problems
 print("checked")
 """
@@ -163,7 +158,7 @@ def test_the_paper_learner_through_the_environment_is_rover_sim_run(options, tmp
     expected = execute(
         RunConfig(**run_options, strategy="active", horizon="nn", seed=seed), tmp_path / "run", record=True
     )
-    env = ExploreEnv(**options, action="cell", out=tmp_path / "env")
+    env = ExploreEnv(**options, action="cell", seeds_by="agent", out=tmp_path / "env")
     policy = StrategyPolicy(make_strategy("active", horizon="nn"))
     env.reset(seed=seed)
     policy.reset(env.task)
@@ -187,17 +182,18 @@ def test_the_paper_learner_through_the_environment_is_rover_sim_run(options, tmp
 
 def test_neighbour_moves_go_where_they_say() -> None:
     env = ExploreEnv(**GRID)
-    observation, _ = env.reset(seed=1)
-    here = observation["rover_cell"].copy()
+    observation, info = env.reset(seed=1)
+    here = np.array(info["rover_cell"])
+    assert observation["rover"][tuple(here)] == 1 and observation["rover"].sum() == 1
     mask = env.task.action_mask()
     action = int(np.flatnonzero(mask)[0])
-    observation, *_ = env.step(action)
-    assert np.array_equal(observation["rover_cell"], here + np.array(MOVES[action]))
-    assert observation["sampled"][tuple(observation["rover_cell"])] == 1
+    observation, _, _, _, info = env.step(action)
+    assert np.array_equal(info["rover_cell"], here + np.array(MOVES[action]))
+    assert observation["sampled"][tuple(info["rover_cell"])] == 1
 
 
 def test_a_move_off_the_map_is_replaced_as_a_strategy_s_would_be() -> None:
-    env = ExploreEnv(**{**GRID, "samples": 30})
+    env = ExploreEnv(**{**GRID, "samples": 30}, mask_sampled=False)
     env.reset(seed=0)
     # Walk to the southern edge, then try to go further south.
     south = MOVES.index((-1, 0))
@@ -221,40 +217,105 @@ def test_budget_ends_the_episode() -> None:
         env.step(0)
 
 
-def test_the_default_reward_is_the_variance_reduction_less_the_costs() -> None:
-    """Less the weight times the metres of this step (the grid rover's straight move from
-    where it stood), not of the whole path so far."""
+def _integrated_variance_fraction(env: ExploreEnv) -> float:
+    """The score the "variance" reward lowers, computed apart from the environment and the
+    model's own prediction: the squared-exponential GP's posterior variance, from its
+    fitted hyperparameters, at the grid's cells, as a fraction of its outputscale (the
+    prior variance), averaged over the cells."""
+    episode, terrain = env.task.run.episode, env.task.terrain
+    parameters = episode.model.hyperparameters()
+    scale, noise = parameters["outputscale"], parameters["noise"]
+    lengths = np.asarray(parameters["lengthscales"])
+    X = np.array([s.xy_m for s in episode.samples]) / terrain.metres_per_unit / lengths
+    G = terrain.grid_xy_m / terrain.metres_per_unit / lengths
+
+    def kernel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return scale * np.exp(-0.5 * ((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+
+    cross = kernel(G, X)
+    solved = np.linalg.solve(kernel(X, X) + noise * np.eye(len(X)), cross.T)
+    variance = scale - np.einsum("ij,ji->i", cross, solved)
+    return float(np.mean(np.clip(variance / scale, 0.0, 1.0)))
+
+
+def test_the_default_reward_is_the_fall_of_the_integrated_variance_less_the_costs() -> None:
+    """Each reward is the drop of the integrated variance (a fraction of the prior's, an
+    independent computation) less the weight times the metres of this step (the grid
+    rover's straight move from where it stood), not of the whole path so far."""
     env = ExploreEnv(**GRID, distance_weight_per_m=0.01)
-    env.reset(seed=6)
+    observation, info = env.reset(seed=6)
+    assert len(info["seed_samples"]) == GRID["seed_samples"] and observation["fitted"][0] == 1
+    previous = _integrated_variance_fraction(env)
+    assert float(np.mean(observation["variance"][observation["has_data"] == 1])) == pytest.approx(
+        previous, rel=1e-6
+    )
     env.action_space.seed(6)
-    previous, here = None, env.task.run.episode.start_xy_m
-    for _ in range(8):
+    here = env.task.run.episode.position.copy()
+    for _ in range(6):
         _, reward, terminated, _, info = env.step(env.action_space.sample())
         there = np.array(info["sample"]["xy"])
         step_m = float(np.linalg.norm(there - here))
         assert info["distance_m"] == pytest.approx(step_m, abs=1e-12)
-        gain = 0.0 if previous is None or info["mean_variance"] is None else previous - info["mean_variance"]
-        assert reward == pytest.approx(gain - 0.01 * step_m, abs=1e-12)
-        previous, here = info["mean_variance"], there
+        now = _integrated_variance_fraction(env)
+        assert info["score"] == pytest.approx(now, abs=1e-6)
+        assert reward == pytest.approx(previous - now - 0.01 * step_m, abs=1e-6)
+        previous, here = now, there
+
+
+def _episode_return(seed: int, policy: str, **options) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """(the return, the final integrated variance fraction) of one episode."""
+    env = ExploreEnv(**{**GRID, "samples": 20}, **options)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    total, terminated = 0.0, False
+    while not terminated:
+        mask = env.task.action_mask()
+        action = int(np.flatnonzero(mask)[0]) if policy == "first" else int(rng.choice(np.flatnonzero(mask)))
+        _, reward, terminated, _, info = env.step(action)
+        total += reward
+    return total, info["score"]
+
+
+def test_no_policy_raises_its_return_but_by_lowering_its_final_integrated_variance() -> None:
+    """The return is what the environment's seed samples left less the final integrated
+    variance: between any two policies on one seed, the difference of returns is the
+    difference of final variances, exactly, so where the first samples go cannot buy
+    return (the reward of the issue's gamed agent did not have this)."""
+    for seed in (0, 1):
+        outcomes = [_episode_return(seed, policy) for policy in ("first", "random")]
+        (return_a, final_a), (return_b, final_b) = outcomes
+        assert final_a != final_b
+        assert return_a - return_b == pytest.approx(final_b - final_a, abs=1e-9)
+    # With the agent placing the seeds the score starts at the prior's 1: return = 1 - final.
+    total, final = _episode_return(0, "random", seeds_by="agent")
+    assert total == pytest.approx(1.0 - final, abs=1e-9)
 
 
 def test_the_oracle_reward_is_opt_in() -> None:
-    """The "rms" reward uses the true field; the default never does: the same actions
-    give the default reward whatever the RMS does."""
+    """The "rms" reward uses the true field (the RMS error as a fraction of the field's
+    standard deviation); the default never does."""
     env = ExploreEnv(**GRID, reward="rms")
     env.reset(seed=6)
+    spread = float(np.std(env.task.terrain.truth))
+    previous = env.task.run.episode.rms[-1] / spread
     env.action_space.seed(0)
-    previous = None
     for _ in range(6):
         _, reward, _, _, info = env.step(env.action_space.sample())
-        if previous is not None and info["rms"] is not None:
-            assert reward == pytest.approx(previous - info["rms"], abs=1e-12)
-        previous = info["rms"]
+        assert reward == pytest.approx(previous - info["rms"] / spread, abs=1e-12)
+        previous = info["rms"] / spread
+
+
+def test_costs_per_budget_are_shares_of_the_budget() -> None:
+    env = ExploreEnv(**GRID, budget_distance_m=200.0, distance_weight_per_budget=2.0)
+    env.reset(seed=1)
+    before = env.task._score_now
+    _, reward, _, _, info = env.step(int(np.flatnonzero(env.task.action_mask())[0]))
+    assert reward == pytest.approx(before - info["score"] - 2.0 * info["distance_m"] / 200.0, abs=1e-12)
 
 
 @pytest.mark.slow
 def test_physics_steps_pay_in_joules(tmp_path) -> None:
-    env = ExploreEnv(**PHYSICS, energy_weight_per_kj=0.5)
+    env = ExploreEnv(**PHYSICS, energy_weight_per_kj=0.5, seeds_by="agent")
     env.reset(seed=1)
     _, reward, _, _, info = env.step(2)
     assert info["energy_j"] > 0
@@ -285,6 +346,10 @@ def test_an_early_reset_leaves_a_readable_log_and_no_metrics(tmp_path) -> None:
         ({"terrian": "parabola"}, "not a run option"),
         ({"action": "jump"}, "neighbour, cell"),
         ({"reward": "truth"}, "variance, rms"),
+        ({"seeds_by": "oracle"}, "environment, agent"),
+        ({"mask_sampled": 1}, "True or False"),
+        ({"world_option": "colour"}, "not an option of the terrain 'parabola'"),
+        ({"mode": "grid", "distance_weight_per_budget": 1.0}, "give budget_distance_m too"),
         ({"energy_weight_per_kj": float("nan")}, "finite"),
         ({"mode": "grid", "budget_energy_j": 10.0}, "physics only"),
         ({"samples": 0}, "samples"),
@@ -381,7 +446,7 @@ def test_a_vector_of_environments_steps_and_resets_itself() -> None:
     envs = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", **GRID)
     observations, _ = envs.reset(seed=[1, 2])
     assert observations["mean"].shape == (2, 21, 21)
-    assert not np.array_equal(observations["rover_cell"][0], observations["rover_cell"][1])
+    assert not np.array_equal(observations["rover"][0], observations["rover"][1])
     envs.action_space.seed(0)
     ended = np.zeros(2, dtype=bool)
     for _ in range(GRID["samples"]):
@@ -422,8 +487,8 @@ def test_a_move_into_a_cell_without_data_is_replaced_and_recorded(tmp_path) -> N
     assert observation["has_data"][4, 4] == 0 and info["action_mask"][4 * 9 + 4] == 0
     observation, _, _, _, info = env.step(4 * 9 + 4)
     assert info["sample"]["rejected_waypoint"].startswith("a cell the map has no data for (row 4, col 4)")
-    assert tuple(observation["rover_cell"]) != (4, 4)
-    assert observation["has_data"][tuple(observation["rover_cell"])] == 1
+    assert tuple(info["rover_cell"]) != (4, 4)
+    assert observation["has_data"][tuple(info["rover_cell"])] == 1
 
 
 def test_environments_side_by_side_write_episodes_of_their_own(tmp_path) -> None:
@@ -432,7 +497,7 @@ def test_environments_side_by_side_write_episodes_of_their_own(tmp_path) -> None
     out = tmp_path / "vec"
     envs = gymnasium.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", out=out, **GRID)
     envs.reset(seed=[1, 2])
-    for _ in range(GRID["samples"]):
+    for _ in range(GRID["samples"] - GRID["seed_samples"]):  # to the end, no further (autoreset)
         envs.step(envs.action_space.sample())
     envs.close()
     seeds = sorted(json.loads((folder / "metrics.json").read_text())["seed"] for folder in out.iterdir())
@@ -460,3 +525,130 @@ def test_a_failed_reset_leaves_no_episode_to_step(tmp_path, monkeypatch) -> None
         env.reset(seed=1)
     with pytest.raises(RuntimeError, match="call reset"):
         env.step(0)
+
+
+# -- what a learning library needs: SB3's checker, masks, a world per episode -----------------
+
+
+def _sb3_warnings(env: ExploreEnv) -> list[str]:
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(env, warn=True)  # an error raises
+    return [str(w.message) for w in caught if "stable_baselines3" in w.filename or "gymnasium" in w.filename]
+
+
+def test_stable_baselines3_takes_the_spaces_as_they_are() -> None:
+    """SB3's own check_env, warnings on: no error. Every Box is float32 with finite
+    bounds, 1-D or 2-D, so nothing is mistaken for an image and `VecNormalize` needs no
+    ``norm_obs_keys``. ``flatten=True`` leaves no warning at all; the 2-D layers leave one
+    warning each, SB3's advice to flatten them for its MLP policies (kept 2-D for a
+    convolutional policy; its MultiInputPolicy flattens them itself)."""
+    flat = ExploreEnv(**GRID, flatten=True)
+    assert _sb3_warnings(flat) == []
+    assert all(len(box.shape) == 1 for box in flat.observation_space.values())
+    for options in (GRID, {**GRID, "action": "cell"}):
+        env = ExploreEnv(**options)
+        left = _sb3_warnings(env)
+        layers = [key for key, box in env.observation_space.items() if len(box.shape) == 2]
+        assert len(left) == len(layers) == 10, left
+        assert all("unconventional shape (neither an image, nor a 1D vector)" in w for w in left), left
+        space = env.observation_space
+        assert all(
+            isinstance(box, gymnasium.spaces.Box) and box.dtype == np.float32 for box in space.values()
+        )
+        assert all(np.isfinite(box.low).all() and np.isfinite(box.high).all() for box in space.values())
+
+
+def test_masked_learners_reach_the_masks_through_gym_make_and_vector_envs() -> None:
+    from sb3_contrib.common.maskable.utils import get_action_masks
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import rover_sim  # noqa: F401  (registers the id)
+
+    env = gymnasium.make(ENV_ID, **GRID)
+    _, info = env.reset(seed=0)
+    np.testing.assert_array_equal(get_action_masks(env), info["action_mask"].astype(bool))
+    vector = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs=GRID)
+    vector.reset()
+    masks = get_action_masks(vector)
+    assert masks.shape == (2, 8) and masks.dtype == bool and masks.any(axis=1).all()
+    vector.close()
+
+
+def test_sampled_cells_are_masked_unless_asked_not_to() -> None:
+    env = ExploreEnv(**{**GRID, "samples": 40}, action="cell")
+    observation, info = env.reset(seed=2)
+    sampled = np.flatnonzero(observation["sampled"].reshape(-1))
+    assert len(sampled) == GRID["seed_samples"]
+    assert not info["action_mask"][sampled].any()
+    assert info["action_mask"].sum() == 441 - len(sampled)
+    unmasked = ExploreEnv(**{**GRID, "samples": 40}, action="cell", mask_sampled=False)
+    _, info = unmasked.reset(seed=2)
+    assert info["action_mask"].all()
+    # Neighbour moves: where every neighbour is sampled, they are all allowed again.
+    walker = ExploreEnv(**{**GRID, "samples": 40})
+    walker.reset(seed=2)
+    task = walker.task
+    row, col = task._rover_cell()
+    for d_row, d_col in MOVES:  # sample the whole ring around the rover, then come back
+        task.run.episode.step(task.terrain.grid_xy_m[task._cell_of[row + d_row, col + d_col]])
+    task.run.episode.step(task.terrain.grid_xy_m[task._cell_of[row, col]])
+    assert task._rover_cell() == (row, col)
+    assert task.action_mask().all()
+
+
+def test_the_environment_takes_the_seed_samples_the_paper_learner_takes() -> None:
+    """``seeds_by="environment"``: `reset` takes the samples before the first fit, the same
+    `rover-sim run --strategy active` takes with the seed; the agent's actions start at a
+    fitted model."""
+    expected = execute(RunConfig(**GRID, strategy="active", horizon="nn", seed=4), None)
+    env = ExploreEnv(**GRID)
+    observation, info = env.reset(seed=4)
+    seeds = info["seed_samples"]
+    assert [s["xy"] for s in seeds] == [s["xy"] for s in expected["samples"][: GRID["seed_samples"]]]
+    assert observation["fitted"][0] == 1 and observation["budget_left"][0] == pytest.approx(1 - 3 / 12)
+
+
+def test_a_new_world_per_episode_and_test_worlds_apart_from_training_ones() -> None:
+    train = ExploreEnv(terrain="random-field", terrain_options={"resolution_m": 2.0}, mode="grid", samples=12)
+    assert train.task.config.samples == 12
+    train.reset(seed=1)
+    first = train.task.terrain
+    train.reset(seed=2)
+    assert (
+        first.name == "random-field(field_seed=1)" and train.task.terrain.name == "random-field(field_seed=2)"
+    )
+    assert not np.array_equal(first.truth, train.task.terrain.truth)
+    train.reset(seed=1)
+    np.testing.assert_array_equal(train.task.terrain.truth, first.truth)
+    test = ExploreEnv(
+        terrain="random-field", terrain_options={"resolution_m": 2.0, "split": "test"}, mode="grid"
+    )
+    test.reset(seed=1)
+    assert test.task.terrain.name == "random-field(field_seed=1, split=test)"
+    assert not np.array_equal(test.task.terrain.truth, first.truth)
+    # A world given by its option stays that world; world_option=None keeps one world.
+    fixed = ExploreEnv(
+        terrain="random-field", terrain_options={"resolution_m": 2.0, "field_seed": 9}, mode="grid"
+    )
+    fixed.reset(seed=1)
+    assert fixed.task.terrain.name == "random-field(field_seed=9)"
+    one = ExploreEnv(
+        terrain="random-field", terrain_options={"resolution_m": 2.0}, mode="grid", world_option=None
+    )
+    one.reset(seed=5)
+    assert one.task.terrain.name == "random-field"
+    # The lunar swaths' generator, by name.
+    lunar = ExploreEnv(terrain="lunar-3km", mode="grid", world_option="seed", samples=12)
+    lunar.reset(seed=3)
+    assert lunar.task.terrain.name == "lunar-3km(seed=3)"
+
+
+def test_the_default_sample_count_suits_learning() -> None:
+    from rover_sim.envs.task import DEFAULT_ENV_SAMPLES
+
+    assert ExploreEnv(terrain="parabola", mode="grid").task.config.samples == DEFAULT_ENV_SAMPLES == 60
+    small = ExploreEnv(terrain="parabola", terrain_options={"grid_size": 5}, mode="grid")
+    assert small.task.config.samples == 25

@@ -43,7 +43,8 @@ def runs(tmp_path_factory):
     }
     for kind, options in kinds.items():
         assert main(["run", *common, *options, "--out", str(out / kind)]) == 0, kind
-    gymnasium = pytest.importorskip("gymnasium")
+    import gymnasium
+
     import rover_sim.envs.gym  # noqa: F401  (registers rover_sim/Explore-v0)
 
     env = gymnasium.make(

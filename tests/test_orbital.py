@@ -311,22 +311,29 @@ def test_the_run_records_its_map(tmp_path):
 
 
 def test_the_environment_observes_each_episodes_map():
-    from rover_sim.envs.task import TERRAIN_LAYERS, ExploreTask
+    from rover_sim.envs.task import TERRAIN_KEYS, ExploreTask
 
     task = ExploreTask(terrain="parabola", mode="grid", samples=11, terrain_options={"grid_size": 11},
                        map_resolution_m=1.5, map_noise_m=0.05)  # fmt: skip
-    assert np.all(np.isinf(task.layout["terrain"].high[0]))  # a map with an error has any heights
     layers = {}
     for seed in (1, 2):
-        terrain = task.reset(seed)["terrain"]
+        observation = task.reset(seed)
         view = task.run.map_view
         cells = np.asarray(task.terrain.grid_cells)
-        for k, name in enumerate(TERRAIN_LAYERS):
-            assert np.array_equal(terrain[k][cells[:, 0], cells[:, 1]],
-                                  np.nan_to_num(getattr(view, name), nan=0.0).astype(np.float32))  # fmt: skip
-        layers[seed] = terrain
+
+        def on_grid(key: str) -> np.ndarray:
+            return observation[key][cells[:, 0], cells[:, 1]]  # noqa: B023
+
+        height = view.elevation_m - view.elevation_m.mean()
+        np.testing.assert_allclose(on_grid("elevation"), height / np.abs(height).max(), atol=1e-6)
+        np.testing.assert_allclose(on_grid("slope"), view.slope_deg / 90.0, atol=1e-6)
+        np.testing.assert_allclose(on_grid("roughness"), view.rough_slope_deg / 90.0, atol=1e-6)
+        aspect = np.radians(view.aspect_deg)
+        np.testing.assert_allclose(on_grid("aspect_east"), np.sin(aspect), atol=1e-6)
+        np.testing.assert_allclose(on_grid("aspect_north"), np.cos(aspect), atol=1e-6)
+        layers[seed] = np.stack([observation[key] for key in TERRAIN_KEYS])
     task.close()
-    assert not np.array_equal(layers[1], layers[2])
+    assert not np.array_equal(layers[1], layers[2])  # each episode draws its map's error
 
 
 def test_a_resampled_map_keeps_the_ramps_slope_and_aspect():

@@ -2,10 +2,11 @@
 ``rover_sim/Explore-v0`` when Gymnasium is installed: the optional extra ``rl``).
 
 Spaces come from `rover_sim.envs.task.ExploreTask.layout`: a `gymnasium.spaces.Dict` of
-Boxes (the ``mean``, ``variance``, ``terrain`` and ``budget_left`` arrays, the
-``sampled`` and ``has_data`` masks, ``fitted``) and a MultiDiscrete ``rover_cell``; the
-action space is ``Discrete(8)`` (``action="neighbour"``) or ``Discrete(rows * cols)``
-(``action="cell"``).
+float32 Boxes with finite bounds (the model's standardised mean and its variance as a
+fraction of the prior's, the sampled, has-data and rover masks and the orbital map's
+layers, each (rows, cols); the budgets left and ``fitted``, 1-D), which
+Stable-Baselines3 takes as it is; the action space is ``Discrete(8)``
+(``action="neighbour"``) or ``Discrete(rows * cols)`` (``action="cell"``).
 """
 
 from __future__ import annotations
@@ -27,10 +28,7 @@ def observation_space_of(task: ExploreTask) -> spaces.Dict:
     """The Gymnasium observation space of ``task`` (`ExploreTask.layout`)."""
     entries: dict[str, spaces.Space[Any]] = {}
     for key, spec in task.layout.items():
-        if key == "rover_cell":
-            entries[key] = spaces.MultiDiscrete(np.array(task.shape, dtype=np.int64))
-        else:
-            entries[key] = spaces.Box(low=spec.low, high=spec.high, shape=spec.shape, dtype=spec.dtype)
+        entries[key] = spaces.Box(low=spec.low, high=spec.high, shape=spec.shape, dtype=spec.dtype)
     return spaces.Dict(entries)
 
 
@@ -75,7 +73,9 @@ class ExploreEnv(gymnasium.Env):
         super().reset(seed=seed)
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
         observation = self.task.reset(episode_seed)
-        return observation, {"seed": episode_seed, "action_mask": self.task.action_mask()}
+        info = {"seed": episode_seed, "action_mask": self.task.action_mask(), "rover_cell": self.task._rover_cell(),
+                "seed_samples": self.task.seed_records}  # fmt: skip
+        return observation, info
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         observation, reward, terminated, info = self.task.step(action)
