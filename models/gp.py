@@ -11,7 +11,9 @@ likelihood are offered:
   ``restart_every``-th fit, after any larger change of the data, and whenever GPyTorch's
   initial point scores better than the warm start, a cold start from that initial point
   runs too and the better optimum wins, so a warm start cannot trap the model for long.
-  If a factorisation fails, that fit falls back to the reference below.
+  If a factorisation fails, that fit falls back to the reference below. With
+  ``refit_every=K`` the optimisation runs at every K-th sample only; in between, a new
+  sample extends the posterior's Cholesky factor by one row at fixed hyperparameters.
 - ``optimizer="adam"``: the paper's schedule, kept for replication. GPyTorch, Adam (lr 0.1,
   100 iterations), the model rebuilt from scratch at every `fit` call, so a prediction
   depends only on the data of the latest fit.
@@ -231,9 +233,42 @@ class _Posterior:
         if factored is None:
             raise NotPSDError("the kernel matrix is not positive definite at the optimum")
         _, self.factor, self.alpha = factored
-        self.mean, self.outputscale, lengthscales, _ = objective.unpack(theta, objective.d)
+        self.mean, self.outputscale, lengthscales, self.noise = objective.unpack(theta, objective.d)
         self.scale = torch.from_numpy(1.0 / lengthscales)
         self.train = torch.from_numpy(X) * self.scale
+        self.residual = objective.y - self.mean  # (n, 1) the targets less the constant mean
+
+    def extended(self, x: np.ndarray, y: float) -> _Posterior | None:
+        """This posterior with one more sample (``x`` (d,), ``y``) at the same
+        hyperparameters: the Cholesky factor grows by one row, L' = [[L, 0], [l^T, c]]
+        with l = L⁻¹ k(train, x) and c² = k(x, x) + noise - l^T l (an O(n²) update,
+        against the O(n³) of factoring afresh), and the weights are solved anew on it.
+        None if c² is not positive (the new point makes K numerically singular)."""
+        point = torch.from_numpy(np.asarray(x, dtype=np.float64)).unsqueeze(0) * self.scale  # (1, d)
+        cross = self.outputscale * torch.exp(-0.5 * torch.cdist(self.train, point).pow(2))  # (n, 1)
+        row = torch.linalg.solve_triangular(self.factor, cross, upper=False)  # (n, 1)
+        corner = self.outputscale + self.noise - float(row.pow(2).sum())
+        if not corner > 0:
+            return None
+        n = self.factor.shape[0]
+        factor = torch.zeros((n + 1, n + 1), dtype=self.factor.dtype)
+        factor[:n, :n] = self.factor
+        factor[n, :n] = row.squeeze(1)
+        factor[n, n] = math.sqrt(corner)
+        grown = object.__new__(_Posterior)
+        grown.factor, grown.mean, grown.outputscale, grown.noise = (
+            factor,
+            self.mean,
+            self.outputscale,
+            self.noise,
+        )
+        grown.scale = self.scale
+        grown.train = torch.cat([self.train, point])
+        grown.residual = torch.cat(
+            [self.residual, torch.tensor([[float(y) - self.mean]], dtype=torch.float64)]
+        )
+        grown.alpha = torch.cholesky_solve(grown.residual, factor)
+        return grown
 
     def __call__(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mean, variance, _, _ = self._parts(X)
@@ -273,7 +308,13 @@ class GPModel(Model):
     training loss at the end of the fit: GPyTorch's negative exact marginal log likelihood
     *divided by n*. ``last_jitter`` is the fallback Cholesky jitter that the reference path
     needed (None when GPyTorch's defaults sufficed); ``last_path`` says which path fit
-    ("warm", "cold" or "adam").
+    ("warm", "cold", "adam", or "update": see ``refit_every``).
+
+    ``refit_every`` K (default 1: the hyperparameters are optimised at every fit, as the
+    paper does): with K > 1, a fit whose data is the previous fit's plus one sample keeps
+    the hyperparameters and grows the Cholesky factor by one row (`_Posterior.extended`,
+    O(n²)) for K - 1 fits in a row; the K-th optimises them again (warm-started). Any other
+    change of the data optimises at once. ``last_loss`` is the latest optimisation's.
     """
 
     def __init__(
@@ -285,6 +326,7 @@ class GPModel(Model):
         learning_rate: float = 0.1,
         max_iterations: int = 100,
         restart_every: int = 10,
+        refit_every: int = 1,
     ) -> None:
         self.seed = check_int("seed", seed, 0)
         if optimizer not in OPTIMIZERS:
@@ -296,6 +338,12 @@ class GPModel(Model):
         )
         self.max_iterations = check_int("max_iterations", max_iterations, 1)
         self.restart_every = check_int("restart_every", restart_every, 1)
+        self.refit_every = check_int("refit_every", refit_every, 1)
+        if self.refit_every > 1 and optimizer != "lbfgs":
+            raise ModelError(f"refit_every={refit_every} needs optimizer='lbfgs' (the direct fit it updates)")
+        #: Fits since the hyperparameters were last optimised (`refit_every`).
+        self._updates = 0
+        self._X: np.ndarray | None = None
         self.last_loss: float = math.nan
         self.last_jitter: float | None = None
         self.last_path: str | None = None
@@ -311,13 +359,20 @@ class GPModel(Model):
         if self.optimizer == "adam":
             return {"seed": self.seed, "optimizer": "adam", "iterations": self.iterations,
                     "learning_rate": self.learning_rate}  # fmt: skip
-        return {"seed": self.seed, "optimizer": "lbfgs", "max_iterations": self.max_iterations,
-                "restart_every": self.restart_every}  # fmt: skip
+        options: dict[str, object] = {"seed": self.seed, "optimizer": "lbfgs", "max_iterations": self.max_iterations,
+                                      "restart_every": self.restart_every}  # fmt: skip
+        if self.refit_every != 1:  # recorded only where it is not today's fit at every sample
+            options["refit_every"] = self.refit_every
+        return options
 
     def fit(self, X: np.ndarray, y: np.ndarray) -> None:
         """Fit to (n, d) float64 inputs (paper units) and (n,) float64 raw targets, n >= 1."""
         X, y = as_training_data(X, y)
+        if self._update(X, y):
+            return
         self._fits += 1
+        self._updates = 0
+        self._X = X.copy() if self.refit_every > 1 else None
         if self.optimizer == "lbfgs":
             try:
                 self._fit_direct(X, y)
@@ -325,6 +380,29 @@ class GPModel(Model):
             except NotPSDError:
                 self._theta = None  # the reference path below takes this step; restart cold next time
         self._fit_reference(X, y)
+
+    def _update(self, X: np.ndarray, y: np.ndarray) -> bool:
+        """With ``refit_every`` K > 1: where the data is the last fit's plus one sample and
+        fewer than K - 1 fits have passed since the hyperparameters were optimised, keep
+        them and grow the posterior by that sample (`_Posterior.extended`); True if done."""
+        previous = self._X
+        if (
+            self.refit_every == 1
+            or self._updates + 1 >= self.refit_every
+            or not isinstance(self._model, _Posterior)
+            or previous is None
+            or X.shape != (previous.shape[0] + 1, previous.shape[1])
+            or not np.array_equal(X[:-1], previous)
+        ):
+            return False
+        grown = self._model.extended(X[-1], float(y[-1]))
+        if grown is None:
+            return False
+        self._model, self._X = grown, X.copy()
+        self._updates += 1
+        self._fitted_n = X.shape[0]
+        self.last_evaluations, self.last_path, self.last_jitter = 0, "update", None
+        return True
 
     def _fit_direct(self, X: np.ndarray, y: np.ndarray) -> None:
         objective = _Objective(X, y)
@@ -455,6 +533,8 @@ class GPModel(Model):
         n, m, d = float(n_train), float(n_predict), float(self._d)
         evaluation = n**3 + (4 * d + 26) * n**2
         fit = self.last_evaluations * evaluation + n**3 / 3
+        if self.last_path == "update":  # one kernel row, its triangular solve, the weights' two
+            fit = (2 * d + 20) * n + 3 * n**2
         predict = (2 * d + 22) * m * n + m * n**2
         return fit + predict
 

@@ -21,6 +21,10 @@ Rows (each: reference time, ours, and the ratio reference / ours):
 - ``campaign``: the paper's grid-mode campaign (180 trials, full BNN schedule) on 2
   workers, estimated from per-step times measured here (see `campaign_estimate`).
 - ``terrain``: wall time to build the generated lunar-6km crater, against 10 s.
+- ``environment``: the RL environment's grid steps per second at 60 samples on the
+  random-field family, with the GP's hyperparameters optimised at every sample and every
+  5th and 10th (the fast step between), against the 300 steps/s target, with the paper's
+  learner's final RMS at each setting (`bench_environment`).
 - ``memory``: peak resident memory of a physics run on lunar-6km at true scale (in a
   fresh process; a run of a few samples, since memory does not grow with the sample count
   beyond the logs), against the 2 GiB target.
@@ -427,6 +431,64 @@ def bench_terrain_build(name: str) -> dict[str, Any]:
     }  # fmt: skip
 
 
+#: The GP's hyperparameter optimisation every K samples (`models.gp.GPModel.refit_every`):
+#: today's fit at every sample, then the fast step's two settings.
+REFIT_EVERY = (1, 5, 10)
+
+
+def bench_environment(episodes: int, samples: int) -> list[dict[str, Any]]:
+    """The exploration environment in grid mode on the random-field family (its fields at
+    a 2 m raster, as for training): steps per second of a random masked policy over
+    ``episodes`` episodes of ``samples`` samples (the resets, which draw the field and take
+    the seed samples, are timed apart), and the final RMS of the paper's learner (`rover-sim
+    run --strategy active`, same fields and seeds), for each `REFIT_EVERY`. The reference
+    is K = 1."""
+    from rover_sim.envs.gym import ExploreEnv
+    from rover_sim.runs.options import RunConfig
+    from rover_sim.runs.run import execute
+
+    measured: dict[int, dict[str, float]] = {}
+    for every in REFIT_EVERY:
+        options = {"terrain": "random-field", "terrain_options": {"resolution_m": 2.0}, "mode": "grid",
+                   "samples": samples, "model_options": {"refit_every": every}}  # fmt: skip
+        env = ExploreEnv(**options)
+        steps, step_s, reset_s = 0, 0.0, 0.0
+        for episode in range(episodes):
+            started = time.perf_counter()
+            _, info = env.reset(seed=episode)
+            reset_s += time.perf_counter() - started
+            rng = np.random.default_rng(episode)
+            terminated = False
+            started = time.perf_counter()
+            while not terminated:
+                mask = info["action_mask"]
+                _, _, terminated, _, info = env.step(int(rng.choice(np.flatnonzero(mask))))
+                steps += 1
+            step_s += time.perf_counter() - started
+        learner = []
+        for episode in range(episodes):
+            config = {**options, "terrain_options": {"resolution_m": 2.0, "field_seed": episode}}
+            learner.append(execute(RunConfig(**config, strategy="active", seed=episode), None)["rms"][-1])
+        measured[every] = {"step_s": step_s / steps, "reset_s": reset_s / episodes,
+                           "final_rms": float(np.mean(learner))}  # fmt: skip
+    reference = measured[1]
+    return [
+        {
+            "name": f"environment: grid steps at {samples} samples on random-field, GP refit every {every}",
+            "reference_s": reference["step_s"],
+            "ours_s": row["step_s"],
+            "ratio": reference["step_s"] / row["step_s"],
+            "steps_per_s": 1.0 / row["step_s"],
+            "reset_s": row["reset_s"],
+            "learner_final_rms": row["final_rms"],
+            "learner_final_rms_k1": reference["final_rms"],
+            "rms_ratio_to_k1": row["final_rms"] / reference["final_rms"],
+            "target_steps_per_s": 300.0,
+        }  # fmt: skip
+        for every, row in measured.items()
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--smoke", action="store_true", help="tiny versions of every row (CI)")
@@ -476,6 +538,8 @@ def main(argv: list[str] | None = None) -> int:
     show(campaign_estimate(iterations, passes, scale=10_000 / iterations, overhead_s=overhead))
     show(bench_memory(samples=3, seed_samples=2) if smoke else bench_memory(samples=14, seed_samples=10))
     show(bench_terrain_build("lunar-3km" if smoke else "lunar-6km"))
+    for row in bench_environment(episodes=1 if smoke else 10, samples=15 if smoke else 60):
+        show(row)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
     return 0

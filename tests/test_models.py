@@ -745,3 +745,77 @@ def test_gp_predictions_are_the_closed_form_posterior_at_its_hyperparameters(opt
     expected_variance = h["outputscale"] - np.einsum("ij,ji->i", cross, np.linalg.solve(K, cross.T))
     np.testing.assert_allclose(mean, expected_mean, rtol=1e-6, atol=1e-8)
     np.testing.assert_allclose(variance, expected_variance, rtol=1e-5, atol=1e-8)
+
+
+# -- the fast GP step: refit_every ------------------------------------------------------------
+
+import models.gp as gp  # noqa: E402
+
+
+def _parabola_samples(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1, 1, (n, 2))
+    return X, (X**2).sum(1) + 0.01 * rng.standard_normal(n)
+
+
+def test_a_grown_cholesky_factor_is_the_full_posterior_at_the_same_hyperparameters() -> None:
+    """One row added to the factor gives what factoring afresh at the same hyperparameters
+    gives: predictions to 1e-10, the factor to round-off."""
+    X, y = _parabola_samples(31)
+    model = gp.GPModel()
+    model.fit(X[:30], y[:30])
+    posterior = model._model
+    grown = posterior.extended(X[30], float(y[30]))
+    assert grown is not None
+    objective = gp._Objective(X, y)
+    fresh = gp._Posterior(X, model._theta, objective)
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 15), np.linspace(-1, 1, 15)), -1).reshape(-1, 2)
+    for a, b in zip(grown(grid), fresh(grid), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grown.factor.numpy(), fresh.factor.numpy(), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(grown.covariance(grid[:20]), fresh.covariance(grid[:20]), rtol=0, atol=1e-10)
+
+
+def test_refit_every_k_optimises_every_kth_sample_and_updates_in_between() -> None:
+    X, y = _parabola_samples(22)
+    model = gp.GPModel(refit_every=5)
+    paths, thetas, flops = [], [], []
+    for n in range(10, 23):
+        model.fit(X[:n], y[:n])
+        paths.append(model.last_path)
+        thetas.append(model._theta.copy())
+        flops.append(model.work_flop(n, 0))
+    updates = [p == "update" for p in paths]
+    assert updates == [False, True, True, True, True, False, True, True, True, True, False, True, True]
+    for k, updated in enumerate(updates):
+        if updated:  # the hyperparameters held
+            np.testing.assert_array_equal(thetas[k], thetas[k - 1])
+    # An update is charged its O(n^2) work, far below an optimisation's.
+    assert max(f for f, u in zip(flops, updates, strict=True) if u) < 0.05 * min(
+        f for f, u in zip(flops, updates, strict=True) if not u
+    )
+    # Any other change of the data optimises at once.
+    model.fit(X[:20], y[:20])
+    assert model.last_path != "update"
+    assert gp.GPModel(refit_every=5).options()["refit_every"] == 5
+    assert "refit_every" not in gp.GPModel().options()  # today's runs record what they did
+
+
+def test_refit_every_one_is_todays_fit_bit_for_bit() -> None:
+    X, y = _parabola_samples(16)
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 9), np.linspace(-1, 1, 9)), -1).reshape(-1, 2)
+    a, b = gp.GPModel(), gp.GPModel(refit_every=1)
+    for n in range(10, 17):
+        a.fit(X[:n], y[:n])
+        b.fit(X[:n], y[:n])
+        for u, v in zip(a.predict(grid), b.predict(grid), strict=True):
+            np.testing.assert_array_equal(u, v)
+        assert b.last_path != "update"
+
+
+@pytest.mark.parametrize(("option", "value"), [("refit_every", 0), ("refit_every", 1.5)])
+def test_bad_refit_every_is_a_model_error(option: str, value: object) -> None:
+    with pytest.raises(ModelError, match=option):
+        gp.GPModel(**{option: value})
+    with pytest.raises(ModelError, match="needs optimizer='lbfgs'"):
+        gp.GPModel(optimizer="adam", refit_every=3)
