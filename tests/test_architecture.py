@@ -36,6 +36,8 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("records", ("rover_sim.records",)),
     ("orchestration", ("rover_sim.runs",)),
     ("interfaces", ("rover_sim.cli", "rover_sim.testing", "rover_sim.envs", "rover_sim.__main__")),
+    # Runnable examples that use the interfaces as a user would.
+    ("examples", ("rover_sim.examples",)),
 )
 #: The layers that may import MuJoCo (rendering is a record; the episode loop never steps physics).
 MUJOCO_LAYERS = {"simulation", "records"}

@@ -652,3 +652,17 @@ def test_the_default_sample_count_suits_learning() -> None:
     assert ExploreEnv(terrain="parabola", mode="grid").task.config.samples == DEFAULT_ENV_SAMPLES == 60
     small = ExploreEnv(terrain="parabola", terrain_options={"grid_size": 5}, mode="grid")
     assert small.task.config.samples == 25
+
+
+def test_the_trained_baseline_runs_end_to_end_in_smoke_mode(tmp_path) -> None:
+    """`python -m rover_sim.examples.train_ppo --smoke`: trains MaskablePPO a few steps on
+    training fields and tests it, random and the active learner on held-out ones."""
+    from rover_sim.examples import train_ppo
+
+    assert train_ppo.main(["--smoke", "--out", str(tmp_path)]) == 0
+    document = json.loads((tmp_path / "results.json").read_text())
+    assert document["timesteps"] >= 128 and document["test_fields"] == 2
+    assert set(document["final_rms"]) == {"ppo", "random", "active"}
+    assert all(len(v) == 2 and all(0 < x < 10 for x in v) for v in document["final_rms"].values())
+    assert (tmp_path / "policy.zip").stat().st_size > 0
+    assert "| MaskablePPO |" in (tmp_path / "results.md").read_text()

@@ -53,7 +53,7 @@ SMOKE = {
     "rover-sim campaign": ["--only", "terrains=parabola", "--only", "seeds=0", "--quiet"],
     "python scripts/reproduce_paper.py": ["--smoke", "--workers", "2"],
     "python scripts/bench_slip.py": ["--smoke"],
-    "python scripts/env_rollout.py": ["--smoke"],
+    "python -m rover_sim.examples.env_rollout": ["--smoke"],
 }
 
 

@@ -1,9 +1,9 @@
 """Roll out a random policy and the paper's active learner through the Gymnasium
 environment, and print their metrics side by side.
 
-    python scripts/env_rollout.py                       # physics, the parabola, 3 seeds
-    python scripts/env_rollout.py --mode grid --terrain townsend --seeds 0 1 2 3
-    python scripts/env_rollout.py --smoke               # seconds: CI runs this
+    python -m rover_sim.examples.env_rollout            # physics, the parabola, 3 seeds
+    python -m rover_sim.examples.env_rollout --mode grid --terrain townsend --seeds 0 1 2 3
+    python -m rover_sim.examples.env_rollout --smoke    # seconds: CI runs this
 
 Both start from the seed samples the environment takes (those of the paper's learner).
 The random policy then moves to a random one of the 8 neighbouring cells the map has that
