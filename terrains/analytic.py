@@ -237,11 +237,7 @@ def random_field(
     max_slope_deg = float(max_slope_deg)
     if not (math.isfinite(max_slope_deg) and 0 < max_slope_deg < 45):
         raise TerrainError(f"max_slope_deg must be in (0, 45) degrees, got {max_slope_deg!r}")
-    metres_per_unit = positive_number("metres_per_unit", metres_per_unit)
-    resolution_m = positive_number("resolution_m", resolution_m)
-    if int(grid_size) != grid_size or grid_size < 3:
-        raise TerrainError(f"grid_size must be an integer of at least 3, got {grid_size!r}")
-
+    # The lattice's options are checked where they are used (`_analytic`).
     rng = np.random.default_rng(
         np.random.SeedSequence(int(field_seed), spawn_key=(RANDOM_FIELD_SPLITS[split],))
     )
