@@ -253,9 +253,8 @@ class ExploreTask:
             self.config = dataclasses.replace(
                 self.config, samples=min(DEFAULT_ENV_SAMPLES, self.terrain.num_cells)
             )
-        build_parts(
-            self._world_config(0), self.terrain, with_strategy=False
-        )  # bad names and options fail here
+        # Bad names and options fail here.
+        build_parts(self._world_config(0), self.terrain, with_strategy=False)
         # overwrite, once every option is known to be good: nothing of an earlier episode
         # may be mistaken for a new one.
         for name in earlier:
