@@ -353,7 +353,9 @@ def _close_mujoco_windows(display: str) -> int:
 
 def test_closing_the_window_leaves_the_run_going(x_display, tmp_path):
     out = tmp_path / "run"
-    child = _rover_sim([*RUN, "--view", "--out", str(out)], _screen_environment(x_display))
+    # Twelve samples, not four: legs enough after the window closes for the viewer to see it
+    # close before the run ends (on a fast machine four could end first).
+    child = _rover_sim([*RUN, "--samples", "12", "--view", "--out", str(out)], _screen_environment(x_display))
     shot = _screenshots_until_the_run_shows(x_display, child)
     assert shot is not None and child.poll() is None, "the run ended before its window showed it"
     assert _close_mujoco_windows(x_display) == 1
