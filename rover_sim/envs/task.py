@@ -259,12 +259,9 @@ class ExploreTask:
         # may be mistaken for a new one.
         for name in earlier:
             shutil.rmtree(self.out / name)  # type: ignore[operator]
-        self._origin_m, self._spacing_m, self.shape = _lattice(self.terrain)
+        self.shape = _lattice(self.terrain)[2]
         rows, cols = self.shape
-        cells = np.asarray(self.terrain.grid_cells)
-        self._cell_of = -np.ones(self.shape, dtype=np.int64)  # lattice -> grid cell index
-        self._cell_of[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
-        self._has_data = (self._cell_of >= 0).astype(np.int8)
+        self._adopt(self.terrain)
         self.num_actions = len(MOVES) if action == "neighbour" else rows * cols
         self.run: Run | None = None
         self.episodes = 0
@@ -274,6 +271,25 @@ class ExploreTask:
         )
         self._score_now = 1.0
         self._variance_reference: float | None = None
+
+    def _adopt(self, terrain: Any) -> None:
+        """Make ``terrain`` the world the actions and the observation refer to: its
+        lattice's origin and spacing, the grid cell of each lattice cell, and where the map
+        has data."""
+        self.terrain = terrain
+        self._origin_m, self._spacing_m, _ = _lattice(terrain)
+        cells = np.asarray(terrain.grid_cells)
+        self._cell_of = -np.ones(self.shape, dtype=np.int64)  # lattice -> grid cell index
+        self._cell_of[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
+        self._has_data = (self._cell_of >= 0).astype(np.int8)
+
+    def _sampled(self) -> np.ndarray:
+        """(rows, cols) bool: the lattice cells a sample has been taken in (the cell
+        nearest each measurement)."""
+        sampled = np.zeros(self.shape, dtype=bool)
+        cells = np.asarray(self.terrain.grid_cells)[[s.cell for s in self._episode().samples]]
+        sampled[cells[:, 0], cells[:, 1]] = True
+        return sampled
 
     def _world_option(self, option: str | None) -> str | None:
         """The terrain option each reset sets to its seed, checked (`world_option`)."""
@@ -358,12 +374,8 @@ class ExploreTask:
     def observe(self) -> dict[str, np.ndarray]:
         """The observation now (`OBSERVATION_KEYS`): also valid after the last step."""
         episode = self._episode()
-        grid_cells = np.asarray(self.terrain.grid_cells)
         fitted = episode.mean is not None
-        sampled = np.zeros(self.shape, dtype=np.float32)
-        for sample in episode.samples:
-            row, col = grid_cells[sample.cell]
-            sampled[row, col] = 1.0
+        sampled = self._sampled().astype(np.float32)
         rover = np.zeros(self.shape, dtype=np.float32)
         rover[self._rover_cell()] = 1.0
         left = episode.ledger.left()
@@ -418,10 +430,7 @@ class ExploreTask:
         grid is sampled allows them all (the rover crosses sampled ground to new cells)."""
         usable = self._has_data.astype(bool)
         if self.mask_sampled and self.run is not None:
-            grid_cells = np.asarray(self.terrain.grid_cells)
-            for sample in self._episode().samples:
-                row, col = grid_cells[sample.cell]
-                usable[row, col] = False
+            usable &= ~self._sampled()
         if self.action == "cell":
             return usable.reshape(-1).astype(np.int8)
         row, col = self._rover_cell() if self.run is not None else (-1, -1)
@@ -482,12 +491,7 @@ class ExploreTask:
                 "every episode's must match the spaces"
             )
         if terrain is not self.terrain:
-            self.terrain = terrain
-            self._origin_m, self._spacing_m, _ = _lattice(terrain)
-            cells = np.asarray(terrain.grid_cells)
-            self._cell_of = -np.ones(self.shape, dtype=np.int64)
-            self._cell_of[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
-            self._has_data = (self._cell_of >= 0).astype(np.int8)
+            self._adopt(terrain)
         out = None if self.out is None else self._claim_folder()
         options = {"action": self.action, "reward": self.reward_kind, "seeds_by": self.seeds_by,
                    **{name: weight for name, weight in self.weights.items() if weight}}  # fmt: skip
