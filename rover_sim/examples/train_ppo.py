@@ -47,6 +47,17 @@ def _options(samples: int, refit_every: int, split: str) -> dict[str, Any]:
     }
 
 
+def _training_env(**options: Any) -> Any:
+    """One training environment, in its own process: with one torch thread, as the trainer
+    has. Two workers with torch's default thread count each on a 2-core machine ran 3.5x
+    slower (63 against 222 steps/s), their threads waiting on each other's cores."""
+    import gymnasium as gym
+    import torch
+
+    torch.set_num_threads(1)
+    return gym.make("rover_sim/Explore-v0", **options)
+
+
 def _summary(values: list[float]) -> dict[str, float | None]:
     finite = [v for v in values if v is not None and math.isfinite(v)]
     if not finite:
@@ -119,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     samples, fields = (15, 2) if args.smoke else (args.samples, TEST_FIELDS)
     train_options = _options(samples, args.refit_every, "train")
     vector_class = DummyVecEnv if args.smoke or args.envs == 1 else SubprocVecEnv
-    envs = make_vec_env("rover_sim/Explore-v0", n_envs=args.envs, seed=args.seed, env_kwargs=train_options,
+    envs = make_vec_env(_training_env, n_envs=args.envs, seed=args.seed, env_kwargs=train_options,
                         vec_env_cls=vector_class)  # fmt: skip
     steps_per_update = 64 if args.smoke else 512
     model = MaskablePPO("MultiInputPolicy", envs, n_steps=steps_per_update, batch_size=64, gamma=0.99,
