@@ -317,8 +317,15 @@ def test_only_selects_a_subset_and_rejects_bad_filters():
     for bad in (["model=gp"], ["models"], ["models="]):
         with pytest.raises(UserError, match="KEY=V1,V2"):
             select(trials, bad)
-    with pytest.raises(UserError, match="selects none"):
+    with pytest.raises(
+        UserError, match=r"terrains='mars' names none of the campaign's terrains; accepted: .*townsend"
+    ):
         select(trials, ["terrains=mars"])
+    # One misspelt label among good ones is an error too, not a narrower run.
+    with pytest.raises(UserError, match=r"strategies='activ-nn' names none.*accepted: .*active-nn"):
+        select(trials, ["strategies=active-nn,activ-nn"])
+    with pytest.raises(UserError, match=r"seeds='10' names none.*accepted: 0, 1, 2"):
+        select(trials, ["seeds=9,10"])
 
 
 def test_the_shipped_physics_campaign_loads():

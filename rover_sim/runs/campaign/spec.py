@@ -108,10 +108,14 @@ class Trial:
     group: str = ""
     primary: tuple[PrimaryComparison, ...] = ()
 
+    def filter_values(self) -> dict[str, set[str]]:
+        """The names ``--only`` can select this trial by, per key (see `select`)."""
+        return {"terrains": {self.environment, self.group or self.environment}, "models": {self.config.model},
+                "strategies": {self.strategy_label}, "seeds": {str(self.config.seed)}}  # fmt: skip
+
     def matches(self, selection: dict[str, set[str]]) -> bool:
         """Whether this trial is in ``selection`` (see `select`)."""
-        values = {"terrains": {self.environment, self.group or self.environment}, "models": {self.config.model},
-                  "strategies": {self.strategy_label}, "seeds": {str(self.config.seed)}}  # fmt: skip
+        values = self.filter_values()
         return all(values[key] & wanted for key, wanted in selection.items())
 
 
@@ -127,6 +131,15 @@ def select(trials: list[Trial], only: list[str]) -> list[Trial]:
         if not sep or key not in FILTER_KEYS or not values:
             raise UserError(f"--only takes KEY=V1,V2 with KEY one of {', '.join(FILTER_KEYS)}, got {item!r}")
         selection[key] = {v.strip() for v in values.split(",") if v.strip()}
+    # A value that names nothing (a misspelt label) would otherwise narrow the run silently.
+    for key, wanted in selection.items():
+        known = set().union(*(trial.filter_values()[key] for trial in trials))
+        unknown = sorted(wanted - known)
+        if trials and unknown:
+            accepted = sorted(known, key=lambda v: (len(v), v) if key == "seeds" else (0, v))
+            raise UserError(
+                f"--only {key}={unknown[0]!r} names none of the campaign's {key}; accepted: {', '.join(accepted)}"
+            )
     chosen = [trial for trial in trials if trial.matches(selection)]
     if trials and not chosen:
         raise UserError(f"--only {' '.join(only)} selects none of the campaign's {len(trials)} trials")
