@@ -23,7 +23,7 @@ def _add_run_options(parser: argparse.ArgumentParser, *, single: bool = True) ->
     """Every run option's flag (`rover_sim.runs.options`), and the output flags."""
     from rover_sim.runs.options import add_flags
 
-    add_flags(parser, exclude=() if single else ("model", "strategy", "seed", "render", "view"))
+    add_flags(parser, exclude=() if single else ("model", "strategy", "seed", "render", "view", "live"))
     output = parser.add_argument_group("output")
     output.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out")
     output.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -419,6 +419,15 @@ def _terrain_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from rover_sim.records.live import LiveAddress, replay
+
+    address = LiveAddress.parse(args.live)
+    wait = None if args.no_wait else args.wait
+    replay(Path(args.source), address, speed=args.speed, wait_for_client_s=wait)
+    return 0
+
+
 def _check(args: argparse.Namespace) -> int:
     from rover_sim.runs.options import parse_key_values
     from rover_sim.testing import check_plugin
@@ -565,6 +574,33 @@ def _parser() -> argparse.ArgumentParser:
         help="a run folder (`rover-sim run`), or a campaign's or comparison's --out folder",
     )
     report.set_defaults(handler=_report)
+    replaying = commands.add_parser(
+        "replay",
+        help="stream a recorded run (finished or cut short) live, as `run --live` does, at a chosen pace",
+    )
+    replaying.add_argument("source", metavar="RUN_DIR|run.mcap", help="a run folder, or its run.mcap")
+    replaying.add_argument(
+        "--live",
+        required=True,
+        metavar="[HOST:]PORT",
+        help="where to serve it (host 127.0.0.1 unless given; port 0: any free one)",
+    )
+    replaying.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="X times the recorded pace of the simulated clock (default 1; 0: as fast as possible)",
+    )
+    replaying.add_argument(
+        "--wait",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wait up to S seconds for a client to subscribe before starting (default 60)",
+    )
+    replaying.add_argument("--no-wait", action="store_true", help="start at once, whoever is connected")
+    replaying.set_defaults(handler=_replay)
     check = commands.add_parser(
         "check", help="run a terrain, model, strategy or rover plugin through the contract checks"
     )

@@ -8,6 +8,7 @@ The log comes from one short rendered physics run (five samples on a 10 m ramp, 
 from __future__ import annotations
 
 import json
+import os
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -151,6 +152,9 @@ def run_log(tmp_path_factory) -> dict[str, Any]:
 
     available, reason = gl_backend_available()
     if not available:
+        assert not os.environ.get("CI"), (
+            f"CI installs Mesa (.ci/run); the layout must be tested there: {reason}"
+        )
         pytest.skip(f"no off-screen OpenGL, so no camera images in the log: {reason}")
     out = tmp_path_factory.mktemp("layout") / "run"
     # A ramp, so that legs climb (driving slip) and descend (skid): the slip plot draws both.

@@ -37,6 +37,7 @@ from terrains.base import Terrain
 from terrains.colours import science_colours, science_range
 
 if TYPE_CHECKING:  # the scene module imports MuJoCo, which grid-mode recording does not need
+    from rover_sim.records.live import LiveServer
     from rover_sim.sim.scene import Scene
 
 from rover_sim.records.schemas import (
@@ -262,6 +263,9 @@ class McapRecorder(EpisodeCallback):
             is written by the recorder when the run ends.
         pose_rate_hz: rate of ``/rover/pose`` and ``/tf`` in simulated time (physics mode;
             at most the physics observer's rate, 20 Hz by default).
+        live: a live server (`rover_sim.records.live.LiveServer`) to send every message to
+            as well, on the same topic with the same schema and bytes; the recorder does
+            not close it.
 
     Attributes:
         path: the file.
@@ -269,7 +273,12 @@ class McapRecorder(EpisodeCallback):
     """
 
     def __init__(
-        self, path: str | Path, *, metadata: Mapping[str, Mapping[str, str]], pose_rate_hz: float = 10.0
+        self,
+        path: str | Path,
+        *,
+        metadata: Mapping[str, Mapping[str, str]],
+        pose_rate_hz: float = 10.0,
+        live: LiveServer | None = None,
     ) -> None:
         if not (isinstance(pose_rate_hz, (int, float)) and math.isfinite(pose_rate_hz) and pose_rate_hz > 0):
             raise ValueError(f"pose_rate_hz must be a positive number, got {pose_rate_hz!r}")
@@ -282,6 +291,7 @@ class McapRecorder(EpisodeCallback):
             records[str(name)] = dict(record)
         self.path = Path(path)
         self._period_s = 1.0 / float(pose_rate_hz)
+        self._live = live
         # The recorder owns the stream (the mcap Writer never closes a stream it was given).
         self._stream: IO[bytes] = open(self.path, "wb")
         self._writer, self.compression = _open_writer(self._stream)
@@ -613,10 +623,12 @@ class McapRecorder(EpisodeCallback):
     def _channel(self, topic: str, schema_name: str) -> int:
         if topic in self._channel_ids:
             return self._channel_ids[topic]
+        text = json.dumps(SCHEMAS[schema_name], separators=(",", ":")).encode()
         if schema_name not in self._schema_ids:
-            text = json.dumps(SCHEMAS[schema_name], separators=(",", ":")).encode()
             self._schema_ids[schema_name] = self._writer.register_schema(schema_name, "jsonschema", text)
         self._channel_ids[topic] = self._writer.register_channel(topic, "json", self._schema_ids[schema_name])
+        if self._live is not None:
+            self._live.channel(topic, schema_name, "jsonschema", text)
         return self._channel_ids[topic]
 
     def _write(self, topic: str, time_ns: int, message: dict[str, Any]) -> None:
@@ -631,9 +643,10 @@ class McapRecorder(EpisodeCallback):
                 f"log time on {topic} went backwards: {time_ns} ns after {self._last_ns[topic]} ns"
             )
         self._last_ns[topic] = time_ns
-        self._writer.add_message(
-            self._channel_ids[topic], log_time=time_ns, data=text.encode(), publish_time=time_ns
-        )
+        data = text.encode()
+        self._writer.add_message(self._channel_ids[topic], log_time=time_ns, data=data, publish_time=time_ns)
+        if self._live is not None:
+            self._live.publish(topic, time_ns, data)
 
     def _flush(self) -> None:
         """Close the open chunk and push everything to the OS, so a killed run reads back to here."""

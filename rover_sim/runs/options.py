@@ -480,6 +480,15 @@ class RunConfig:
         campaign=None,
         campaign_note="not in campaigns: a window per trial, on a machine that may have no display",
     )
+    live: str | None = option(
+        help="serve the run's log live over Foxglove's WebSocket protocol while it runs, on [HOST:]PORT "
+        "(host 127.0.0.1 unless given; port 0: any free one): the topics and schemas of run.mcap",
+        flag="--live",
+        group="episode",
+        metavar="[HOST:]PORT",
+        campaign=None,
+        campaign_note="not in campaigns: one port serves one run, and a campaign runs several at once",
+    )
 
     @property
     def resolved_terrain_options(self) -> dict[str, Any]:
@@ -529,6 +538,10 @@ class RunConfig:
                 "time, so in grid mode only the distance budget (--budget-distance) applies"
             )
         check_options(self)
+        if self.live is not None:
+            from rover_sim.records.live import LiveAddress
+
+            LiveAddress.parse(self.live)
         if self.body is not None and self.gravity_m_s2 is not None:
             raise UserError(
                 f"--body {self.body} and --gravity {self.gravity_m_s2:g} both set gravity; give one"

@@ -457,13 +457,18 @@ class Run:
             from rover_sim.records.viewer import require_viewer
 
             require_viewer()  # no display: one line now, and nothing written
-        if out is not None:  # only once the inputs are known to be good: bad input writes nothing
-            prepare_out_dir(out, overwrite=overwrite)
-        callbacks = list(setup.callbacks)
-        observers: list[Any] = []
         self.recorder = self._frames = self._film = None
         self._viewer = None
         self._closed = False
+        self.live, self._owns_live = self._live_server(config, setup, out)
+        try:
+            if out is not None:  # only once the inputs are known to be good: bad input writes nothing
+                prepare_out_dir(out, overwrite=overwrite)
+        except BaseException:
+            self.close()
+            raise
+        callbacks = list(setup.callbacks)
+        observers: list[Any] = []
         try:
             if out is not None and record:
                 from rover_sim.records.recorder import McapRecorder
@@ -475,7 +480,7 @@ class Run:
                     soil=mover_soil(config, terrain) if config.mode == "physics" else None,
                     soil_draw=physics_ground(config, terrain)[2] if config.mode == "physics" else None,
                 )
-                self.recorder = McapRecorder(out / "run.mcap", metadata=metadata)
+                self.recorder = McapRecorder(out / "run.mcap", metadata=metadata, live=self.live)
                 callbacks.append(self.recorder)
                 observers.append(self.recorder)
                 if config.render and config.mode == "physics":
@@ -541,12 +546,36 @@ class Run:
             self.close()
             raise
 
+    @staticmethod
+    def _live_server(config: RunConfig, setup: RunSetup, out: Path | None) -> tuple[Any, bool]:
+        """The live server the log goes to as well (the caller's, or one started for
+        ``config.live``), and whether this run owns it; (None, False) without one."""
+        if config.live is None and setup.live is None:
+            return None, False
+        if out is None or not setup.record:
+            raise UserError(
+                "--live serves the run's log as it is written, so it needs the log: give the run an output "
+                "folder (out) and keep recording on"
+            )
+        if setup.live is not None:
+            return setup.live, False
+        from rover_sim.records.live import LiveAddress, LiveServer
+
+        server = LiveServer(LiveAddress.parse(config.live))
+        print(
+            f"rover-sim: serving the run live on {server.url} (Foxglove: Open connection > Foxglove WebSocket)",
+            file=sys.stderr,
+        )
+        return server, True
+
     def close(self) -> None:
-        """Close the video and the log, so what was written stays readable (idempotent)."""
+        """Close the video and the log, so what was written stays readable, and stop the
+        live server this run started (idempotent)."""
         if self._closed:
             return
         self._closed = True
-        for closing in (self._frames, self._film, self.recorder, self._viewer):
+        owned_live = self.live if self._owns_live else None
+        for closing in (self._frames, self._film, self.recorder, self._viewer, owned_live):
             if closing is not None:
                 closing.close()
 
@@ -600,6 +629,8 @@ class RunSetup:
             elsewhere, an environment's agent; `start_run` only).
         strategy_options: what to record as the options of what chooses the waypoints
             (default: the configured strategy's; `start_run` only).
+        live: a live server (`rover_sim.records.live.LiveServer`) the caller keeps across
+            runs, instead of one started for ``config.live`` (an environment's episodes).
     """
 
     overwrite: bool = False
@@ -609,6 +640,7 @@ class RunSetup:
     fitter: Fitter | None = None
     with_strategy: bool = True
     strategy_options: dict[str, Any] | None = None
+    live: Any = None
 
 
 def start_run(config: RunConfig, out: Path | None, **setup: Any) -> Run:
