@@ -489,6 +489,46 @@ def bench_environment(episodes: int, samples: int) -> list[dict[str, Any]]:
     ]
 
 
+def bench_live(pairs: int, samples: int) -> dict[str, Any]:
+    """A physics run on the parabola written to its folder, with ``--live`` serving it and
+    no client connected, against the same run without: median wall time over ``pairs``
+    runs of each, taken in turn (so drift in the machine's speed falls on both)."""
+    import tempfile
+
+    from rover_sim.runs.options import RunConfig
+    from rover_sim.runs.run import execute
+
+    times: dict[bool, list[float]] = {False: [], True: []}
+    with tempfile.TemporaryDirectory() as folder:
+        for pair in range(pairs):
+            for live in (False, True):
+                config = RunConfig(terrain="parabola", mode="physics", samples=samples, seed=pair, render=False,
+                                   live="127.0.0.1:0" if live else None)  # fmt: skip
+                started = time.perf_counter()
+                execute(config, Path(folder) / f"{pair}-{live}")
+                times[live].append(time.perf_counter() - started)
+    without, with_live = float(np.median(times[False])), float(np.median(times[True]))
+    # The parts, measured alone: whole runs differ by more than they cost.
+    from rover_sim.records.live import LiveAddress, LiveServer
+
+    started = time.perf_counter()
+    server = LiveServer(LiveAddress.parse("127.0.0.1:0"))
+    start_s = time.perf_counter() - started
+    server.channel("/bench", "bench", "jsonschema", b'{"type":"object"}')
+    message = b'{"value":0.5}' * 40
+    started = time.perf_counter()
+    for time_ns in range(20_000):
+        server.publish("/bench", time_ns, message)
+    publish_s = (time.perf_counter() - started) / 20_000
+    server.close()
+    return {
+        "name": f"live stream: a {samples}-sample physics run served with --live, no client, against none",
+        "reference_s": without, "ours_s": with_live, "ratio": without / with_live,
+        "slowdown": with_live / without - 1.0, "target_slowdown": 0.03, "pairs": pairs,
+        "server_start_ms": start_s * 1e3, "publish_us_per_message": publish_s * 1e6,
+    }  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--smoke", action="store_true", help="tiny versions of every row (CI)")
@@ -540,6 +580,7 @@ def main(argv: list[str] | None = None) -> int:
     show(bench_terrain_build("lunar-3km" if smoke else "lunar-6km"))
     for row in bench_environment(episodes=1 if smoke else 10, samples=15 if smoke else 60):
         show(row)
+    show(bench_live(pairs=1 if smoke else 5, samples=4 if smoke else 20))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
     return 0

@@ -10,8 +10,11 @@ import os
 import re
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rover_sim.errors import UserError
@@ -235,3 +238,32 @@ def test_replay_of_no_log_is_a_clear_error(tmp_path, capsys):
     assert "holds no messages" in capsys.readouterr().err
     assert main(["replay", str(tmp_path), "--live", "0", "--speed", "-1"]) == 2
     assert "--speed takes" in capsys.readouterr().err
+
+
+async def _two_episodes(url: str) -> client.Received:
+    return await client.read_until_closed(url, [METRICS_TOPIC], timeout_s=120)
+
+
+def test_an_environment_serves_its_episodes_on_one_port(tmp_path):
+    """One server for the environment's life; each episode's log goes out on it."""
+    from rover_sim.envs.task import ExploreTask
+
+    with pytest.raises(UserError, match="needs the log"):
+        ExploreTask(terrain="parabola", mode="grid", samples=12, live="0")
+    task = ExploreTask(terrain="parabola", mode="grid", samples=12, live="0", out=tmp_path / "rl")
+    got: list[client.Received] = []
+    reader = threading.Thread(target=lambda: got.append(asyncio.run(_two_episodes(task._live.url))))
+    reader.start()
+    time.sleep(1.0)  # the client subscribes
+    try:
+        for seed in (0, 1):
+            task.reset(seed)
+            done = False
+            while not done:
+                _, _, done, _ = task.step(int(np.flatnonzero(task.action_mask())[0]))
+    finally:
+        task.close()  # stops the server: the client's read ends
+    reader.join(timeout=60)
+    logged = [m for folder in sorted((tmp_path / "rl").glob("episode-*"))
+              for m in _file_messages(folder / "run.mcap")[METRICS_TOPIC]]  # fmt: skip
+    assert len(logged) == 2 * 12 and got and got[0].messages[METRICS_TOPIC] == logged

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import shutil
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -271,6 +272,21 @@ class ExploreTask:
         )
         self._score_now = 1.0
         self._variance_reference: float | None = None
+        self._live = self._live_server()
+
+    def _live_server(self) -> Any:
+        """One live server for every episode (``live``), started once the options are good."""
+        if self.config.live is None:
+            return None
+        if self.out is None:
+            raise UserError(
+                "live serves each episode's log as it is written, so it needs the log: give the environment an out folder"
+            )
+        from rover_sim.records.live import LiveAddress, LiveServer
+
+        server = LiveServer(LiveAddress.parse(self.config.live), name="rover-sim environment")
+        print(f"rover-sim: serving the episodes live on {server.url}", file=sys.stderr)
+        return server
 
     def _adopt(self, terrain: Any) -> None:
         """Make ``terrain`` the world the actions and the observation refer to: its
@@ -481,7 +497,7 @@ class ExploreTask:
             UserError: the world of this seed has another lattice than the first one's,
                 or a budget ends before the seed samples are taken.
         """
-        self.close()
+        self._close_episode()
         self.run = None  # a reset that fails leaves no episode to step
         config = self._world_config(seed)
         terrain = self.terrain if self.world_option is None else load_terrain(config)
@@ -495,8 +511,10 @@ class ExploreTask:
         out = None if self.out is None else self._claim_folder()
         options = {"action": self.action, "reward": self.reward_kind, "seeds_by": self.seeds_by,
                    **{name: weight for name, weight in self.weights.items() if weight}}  # fmt: skip
+        if self._live is not None and self.episodes > 1:  # (this episode has claimed its folder)
+            self._live.restart_session()  # the clients' timeline starts again with the episode
         self.run = start_run(config, out, terrain=terrain, with_strategy=False,
-                             strategy_options=options)  # fmt: skip
+                             strategy_options=options, live=self._live)  # fmt: skip
         self._terrain_layers = self._terrain_arrays(self.run.map_view)
         self._variance_reference = None
         self._score_now = 1.0
@@ -627,10 +645,17 @@ class ExploreTask:
     def _episode(self) -> Any:
         return self._run().episode
 
-    def close(self) -> None:
+    def _close_episode(self) -> None:
         """Close the running episode's log and video (what was written stays readable)."""
         if self.run is not None:
             self.run.close()
+
+    def close(self) -> None:
+        """Close the running episode's log and video (what was written stays readable), and
+        stop the live server."""
+        self._close_episode()
+        if self._live is not None:
+            self._live.close()
 
     def render_rgb(self, scale_px: int = 12) -> np.ndarray:
         """(H, W, 3) uint8: the model's mean (left) and variance (right) on the lattice,
