@@ -140,6 +140,7 @@ def _summary(document: dict, out: Path) -> str:
         ("video", "video.mp4"),
         ("log (opens in Foxglove)", "run.mcap"),
         ("figures", "maps.png"),
+        ("ROS 2 bag (--ros2)", "ros2"),
     ]
     for label, name in extras:
         if (out / name).exists():
@@ -419,6 +420,26 @@ def _terrain_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_ros2(args: argparse.Namespace) -> int:
+    from rover_sim.records.ros2 import ROS_DISTRO, export_ros2
+
+    exported = export_ros2(args.run_dir, args.out, overwrite=args.overwrite)
+    counts = exported.message_counts
+    if not exported.complete:
+        stop = f"; reading stopped at: {exported.note}" if exported.note else ""
+        print(
+            f"rover-sim: note: run.mcap is incomplete (the run was stopped early): the bag holds its "
+            f"{exported.samples_read} of {exported.total_samples if exported.total_samples is not None else '?'} "
+            f"samples{stop}",
+            file=sys.stderr,
+        )
+    print(
+        f"wrote {exported.bag_dir}: {sum(counts.values())} messages on {len(counts)} topics "
+        f"(ROS 2 {ROS_DISTRO.capitalize()} bag, MCAP storage, CDR); see it with: ros2 bag info {exported.bag_dir}"
+    )
+    return 0
+
+
 def _check(args: argparse.Namespace) -> int:
     from rover_sim.runs.options import parse_key_values
     from rover_sim.testing import check_plugin
@@ -595,6 +616,16 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--terrain-option", action="append", default=[], metavar="KEY=VALUE")
     export.add_argument("--overwrite", action="store_true")
     export.set_defaults(handler=_terrain_export)
+    exporting = commands.add_parser("export", help="write a run's log in another format (a ROS 2 bag)")
+    formats = exporting.add_subparsers(dest="export_format", required=True, metavar="FORMAT")
+    ros2 = formats.add_parser(
+        "ros2",
+        help="a run's run.mcap as a ROS 2 bag (Jazzy; MCAP storage, CDR, standard message types; docs/ros2.md)",
+    )
+    ros2.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (`rover-sim run --out`) with run.mcap")
+    ros2.add_argument("--out", metavar="BAG_DIR", help="the bag folder to write (default: RUN_DIR/ros2)")
+    ros2.add_argument("--overwrite", action="store_true", help="replace an earlier bag in BAG_DIR")
+    ros2.set_defaults(handler=_export_ros2)
     layout = commands.add_parser(
         "foxglove-layout",
         help="write a Foxglove layout for run logs: 3D scene, both cameras, model mean, learning and leg plots",

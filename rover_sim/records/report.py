@@ -45,7 +45,16 @@ from rover_sim.records.schemas import (
     VARIANCE_TOPIC,
 )
 
-__all__ = ["NOT_REBUILT", "RunLog", "read_run", "metrics_from_log", "rebuildable_reasons"]
+__all__ = [
+    "NOT_REBUILT",
+    "RunLog",
+    "decode_grid",
+    "metrics_from_log",
+    "read_messages",
+    "read_metadata",
+    "read_run",
+    "rebuildable_reasons",
+]
 
 #: The metrics a report rebuilt from the log leaves out, with their null reasons: the error
 #: by roughness needs the terrain's elevation raster, which the log does not hold.
@@ -119,7 +128,7 @@ class RunLog:
         return np.asarray(raster, dtype=np.float64)[cells[:, 0], cells[:, 1]]
 
 
-def _decode_grid(message: dict[str, Any]) -> np.ndarray:
+def decode_grid(message: dict[str, Any]) -> np.ndarray:
     """A foxglove.Grid message's first field as a (rows, cols) float64 array."""
     field = message["fields"][0]
     if field["type"] != _FLOAT64:
@@ -159,6 +168,30 @@ def _messages(reader: NonSeekingReader) -> Iterator[tuple[str, int, bytes]]:
         yield channel.topic, message.log_time, message.data
 
 
+def read_messages(path: str | Path) -> tuple[list[tuple[str, int, bytes]], str | None]:
+    """Every message of a run's log as (topic, log time in ns, JSON bytes), in file order (log
+    time never decreases on a topic), up to where a cut-off file stops.
+
+    Returns:
+        the messages, and why reading stopped early (the reader's error), or None.
+
+    Raises:
+        OSError: the file cannot be opened.
+    """
+    return _stream(Path(path), _messages)
+
+
+def read_metadata(path: str | Path) -> tuple[dict[str, dict[str, str]], str | None]:
+    """A run log's metadata records, name -> {key: value} (``config``, ``versions``, and
+    ``summary`` once the run ended), and why reading stopped early, or None.
+
+    Raises:
+        OSError: the file cannot be opened.
+    """
+    records, error = _stream(Path(path), lambda reader: reader.iter_metadata())
+    return {record.name: dict(record.metadata) for record in records}, error
+
+
 def _summary_counts(path: Path) -> dict[str, int] | None:
     """Message counts per topic from the summary section's statistics (finished files only)."""
     with open(path, "rb") as stream:
@@ -180,8 +213,8 @@ def read_run(path: str | Path) -> RunLog:
         OSError: the file cannot be opened.
     """
     path = Path(path)
-    messages, error = _stream(path, _messages)
-    records, metadata_error = _stream(path, lambda reader: reader.iter_metadata())
+    messages, error = read_messages(path)
+    metadata, metadata_error = read_metadata(path)
     finished = error is None and metadata_error is None
     counts: dict[str, int] = {}
     grid = mean_message = variance_message = None
@@ -211,9 +244,8 @@ def read_run(path: str | Path) -> RunLog:
             finished = False
             error = f"summary statistics {expected} disagree with the messages read {counts}"
     samples.sort(key=lambda s: s["index"])
-    metadata = {record.name: dict(record.metadata) for record in records}
-    mean = None if mean_message is None else _decode_grid(json.loads(mean_message))
-    variance = None if variance_message is None else _decode_grid(json.loads(variance_message))
+    mean = None if mean_message is None else decode_grid(json.loads(mean_message))
+    variance = None if variance_message is None else decode_grid(json.loads(variance_message))
     fitted = [s["index"] for s in samples if s["rms"] is not None]
     return RunLog(
         path=path,

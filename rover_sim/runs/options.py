@@ -470,6 +470,12 @@ class RunConfig:
         group="physics",
         metavar="HZ",
     )
+    ros2: bool = option(
+        False,
+        help="also write the log as a ROS 2 bag in RUN_DIR/ros2 when the run ends (as `rover-sim export ros2`; "
+        "needs the ros2 extra: pip install 'rover-sim[ros2]'; see docs/ros2.md)",
+        flag="--ros2",
+    )
     view: bool = option(
         False,
         help="watch the run live in MuJoCo's viewer, following the rover, with its path, plan and samples "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import shutil
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -292,9 +293,11 @@ def mover_timestep(config: RunConfig) -> float:
     return DEFAULT_TIMESTEP_S if config.timestep_s is None else float(config.timestep_s)
 
 
-#: Everything a run writes into its folder (``rover-sim report`` adds report.json).
+#: Everything a run writes into its folder (``rover-sim report`` adds report.json; ``--ros2``
+#: the bag folder, `ROS2_BAG`).
+ROS2_BAG = "ros2"
 RUN_FILES = ("metrics.json", "run.mcap", "prediction.npz", "video.mp4", "maps.png", "curves.png", "legs.png",
-             "energy.png", "trajectory.png", "report.json")  # fmt: skip
+             "energy.png", "trajectory.png", "report.json", ROS2_BAG)  # fmt: skip
 
 
 def prepare_out_dir(out: Path, *, overwrite: bool, check_only: bool = False) -> None:
@@ -316,7 +319,10 @@ def prepare_out_dir(out: Path, *, overwrite: bool, check_only: bool = False) -> 
         out.mkdir(parents=True, exist_ok=True)
         # --overwrite: nothing of the earlier run may survive to be mistaken for this one's.
         for name in earlier:
-            (out / name).unlink()
+            if (out / name).is_dir():
+                shutil.rmtree(out / name)  # the bag folder
+            else:
+                (out / name).unlink()
         probe = out / ".write-test"
         probe.write_bytes(b"")
         probe.unlink()
@@ -398,6 +404,10 @@ def build_parts(
         if with_strategy
         else None
     )
+    if config.ros2:
+        from rover_sim.records.ros2 import require_rosbags
+
+        require_rosbags()  # before the run, not when it ends
     model = make_model(config.model, seed=config.seed, **config.model_options)
     rover = make_rover(config.rover) if config.mode == "physics" else None
     soil = physics_ground(config, terrain)[1] if config.mode == "physics" else None
@@ -581,6 +591,11 @@ class Run:
                     track_xy=track,
                     field_label=_field_label(terrain),
                 )
+            if config.ros2 and self.record:
+                from rover_sim.records.ros2 import export_ros2
+
+                # Before metrics.json, which marks a finished run (a campaign's trial).
+                export_ros2(out, out / ROS2_BAG, overwrite=True)
             write_json_atomic(out / "metrics.json", document)
         return document
 
