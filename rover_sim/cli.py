@@ -426,11 +426,17 @@ def _export_ros2(args: argparse.Namespace) -> int:
     exported = export_ros2(args.run_dir, args.out, overwrite=args.overwrite)
     counts = exported.message_counts
     if not exported.complete:
-        stop = f"; reading stopped at: {exported.note}" if exported.note else ""
+        stop = f"; reading stopped at: {exported.note.rstrip(': ')}" if exported.note else ""
         print(
             f"rover-sim: note: run.mcap is incomplete (the run was stopped early): the bag holds its "
             f"{exported.samples_read} of {exported.total_samples if exported.total_samples is not None else '?'} "
             f"samples{stop}",
+            file=sys.stderr,
+        )
+    if exported.skipped_topics:
+        print(
+            f"rover-sim: note: left out the log's {', '.join(exported.skipped_topics)}, which this "
+            "version of the export does not know",
             file=sys.stderr,
         )
     print(

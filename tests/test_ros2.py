@@ -520,3 +520,89 @@ def test_the_metric_topics_come_from_the_logs_schema():
     )
     assert not {"index", "cell", "time_s", "reached"} & set(ros2.METRIC_FIELDS)
     assert Counter(ros2.METRIC_FIELDS).most_common(1)[0][1] == 1
+
+
+def test_faults_are_diagnostics_with_the_logs_reason_and_place(tmp_path):
+    from rover_sim.episode import run_episode
+    from rover_sim.records.recorder import McapRecorder
+    from rover_sim.registry import make_model, make_strategy, make_terrain
+    from rover_sim.sim.physics import PhysicsMover, PhysicsOptions
+
+    # Legs given 4 s to drive 2 m at 0.2 m/s time out: every leg after the first is a fault.
+    terrain = make_terrain("parabola")
+    recorder = McapRecorder(tmp_path / "run.mcap", metadata={})
+    mover = PhysicsMover(
+        options=PhysicsOptions(leg_time_base_s=4.0, leg_time_per_m_s=0.0), observers=[recorder]
+    )
+    run_episode(
+        terrain,
+        make_model("gp", seed=0, iterations=5),
+        make_strategy("snake", offered={"stride": terrain.science_blind_stride}),
+        seed=0,
+        samples=3,
+        seed_samples=2,
+        mover=mover,
+        callbacks=[recorder],
+    )
+    ros2.export_ros2(tmp_path)
+    log, found = log_messages(tmp_path), bag_messages(tmp_path / "ros2")
+    assert log["/faults"]
+    for (time, fault), (got_time, _, _, message) in zip(log["/faults"], found["/faults"], strict=True):
+        (status,) = message.status
+        values = {pair.key: pair.value for pair in status.values}
+        assert got_time == time == stamp_ns(message.header)
+        assert (status.level, status.name, status.message) == (2, "leg", fault["reason"])  # 2: ERROR
+        assert int(values["index"]) == fault["index"]
+        assert (float(values["x_m"]), float(values["y_m"])) == tuple(fault["position"])
+
+
+CAMPAIGN = """
+mode = "grid"
+samples = 12
+ros2 = true
+terrains = ["parabola"]
+models = ["gp"]
+seeds = [0]
+
+[[strategies]]
+name = "snake"
+"""
+
+
+def test_a_campaign_key_gives_every_trial_its_bag_or_is_refused_up_front(tmp_path, monkeypatch):
+    from rover_sim.errors import UserError
+    from rover_sim.runs.campaign import load_campaign
+
+    path = tmp_path / "c.toml"
+    path.write_text(CAMPAIGN)
+    (trial,) = load_campaign(path)
+    assert trial.config.ros2 is True
+    real = ros2.importlib.util.find_spec
+    monkeypatch.setattr(
+        ros2.importlib.util, "find_spec", lambda name, *a: None if name == "rosbags" else real(name, *a)
+    )
+    with pytest.raises(UserError, match=r"c\.toml: trial .*rover-sim\[ros2\]"):
+        load_campaign(path)  # the preflight, not each trial hours later
+
+
+def test_a_topic_the_export_does_not_know_is_left_out_and_named(runs, tmp_path, capsys):
+    from mcap.writer import Writer
+
+    run = tmp_path / "newer"
+    run.mkdir()
+    with open(runs["grid"] / "run.mcap", "rb") as source, open(run / "run.mcap", "wb") as stream:
+        writer = Writer(stream)
+        writer.start("", "test")
+        schema = writer.register_schema("x", "jsonschema", b"{}")
+        channels = {}
+        for _, channel, message in make_reader(source).iter_messages(log_time_order=False):
+            if channel.topic not in channels:
+                channels[channel.topic] = writer.register_channel(channel.topic, "json", schema)
+            writer.add_message(channels[channel.topic], message.log_time, message.data, message.publish_time)
+        extra = writer.register_channel("/rover/battery", "json", schema)
+        writer.add_message(extra, 0, b'{"soc": 1.0}', 0)
+        writer.add_metadata("summary", {"status": "complete"})
+        writer.finish()
+    code, out, err = _export(capsys, str(run))
+    assert code == 0 and "left out the log's /rover/battery" in err
+    assert "/rover/battery" not in bag_messages(run / "ros2") and "/rover/pose" in bag_messages(run / "ros2")

@@ -142,6 +142,7 @@ class Ros2Export:
         samples_read: samples the log held.
         total_samples: samples the run set out to take (None: the log stops before saying).
         note: why reading the log stopped early (a cut-off file), or None.
+        skipped_topics: log topics this version does not export (a newer log's), sorted.
     """
 
     bag_dir: Path
@@ -150,6 +151,7 @@ class Ros2Export:
     samples_read: int
     total_samples: int | None
     note: str | None
+    skipped_topics: tuple[str, ...] = ()
 
 
 # -- message builders ------------------------------------------------------------------------
@@ -301,7 +303,7 @@ def _leaf(message: Mapping[str, Any], dotted: str) -> Any:
 
 
 class _Converter:
-    """Turns the log's messages, in file order, into (bag topic, type, time, message)."""
+    """Turns the log's messages, in file order, into the bag's (time ns, topic, message) in `out`."""
 
     def __init__(self, messages: _Messages) -> None:
         self.m = messages
@@ -378,11 +380,8 @@ class _Converter:
         transforms = []
         for item in message["transforms"]:
             # world -> rover is odom -> base_link: map -> odom is the static identity.
-            parent = (
-                ODOM_FRAME
-                if FRAMES[item["parent_frame_id"]] == MAP_FRAME
-                else FRAMES[item["parent_frame_id"]]
-            )
+            parent = FRAMES[item["parent_frame_id"]]
+            parent = ODOM_FRAME if parent == MAP_FRAME else parent
             transforms.append(
                 self.m.transform(
                     time_ns, parent, FRAMES[item["child_frame_id"]], item["translation"], item["rotation"]
@@ -598,6 +597,7 @@ def export_ros2(
         samples_read=samples,
         total_samples=None if lattice is None else lattice["total_samples"],
         note=error,
+        skipped_topics=tuple(sorted(converter.skipped)),
     )
 
 
