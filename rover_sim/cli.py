@@ -45,8 +45,9 @@ def _run(args: argparse.Namespace) -> int:
         document = execute(config, out, overwrite=args.overwrite, callbacks=callbacks)
     except KeyboardInterrupt:
         log = out / "run.mcap"
+        bag = f", `rover-sim export ros2 {out}` writes its bag" if config.ros2 else ""
         where = (
-            f"the log so far is in {log} (`rover-sim report {out}` rebuilds its metrics); "
+            f"the log so far is in {log} (`rover-sim report {out}` rebuilds its metrics{bag}); "
             if log.exists() else ""
         )  # fmt: skip
         print(f"rover-sim: run interrupted; {where}run again with --overwrite to start over", file=sys.stderr)

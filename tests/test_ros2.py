@@ -12,6 +12,7 @@ import base64
 import json
 import math
 import os
+import re
 import shutil
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -606,3 +607,31 @@ def test_a_topic_the_export_does_not_know_is_left_out_and_named(runs, tmp_path, 
     code, out, err = _export(capsys, str(run))
     assert code == 0 and "left out the log's /rover/battery" in err
     assert "/rover/battery" not in bag_messages(run / "ros2") and "/rover/pose" in bag_messages(run / "ros2")
+
+
+def _documented_topics() -> dict[str, str]:
+    """docs/ros2.md's topic table: each topic (``<...>`` as a pattern) -> its type."""
+    page = (Path(__file__).resolve().parents[1] / "docs" / "ros2.md").read_text()
+    section = page.split("\n## Topics\n", 1)[1].split("\n### ", 1)[0]
+    documented = {}
+    for line in (line for line in section.splitlines() if line.startswith("| `/")):
+        topics, kinds = line.strip("|").split("|")[:2]
+        (kind,) = re.findall(r"`(\w+/msg/\w+)`", kinds)
+        documented.update({topic: kind for topic in re.findall(r"`(/[^`]+)`", topics)})
+    return documented
+
+
+def test_the_docs_topic_table_is_the_bags(runs):
+    documented = _documented_topics()
+    patterns = {re.escape(t).replace(re.escape("<field>"), r"[\w/]+"): k for t, k in documented.items()}
+    seen = set()
+    for mode in ("grid", "physics"):
+        for topic, items in bag(runs[mode]).items():
+            matches = [p for p in patterns if re.fullmatch(p, topic)]
+            assert len(matches) == 1, f"{topic} is not in docs/ros2.md's table (or twice)"
+            assert items[0][2] == patterns[matches[0]], topic
+            seen.add(matches[0])
+    unseen = set(patterns) - seen - {re.escape("/faults")}  # test_faults_... covers the faults
+    if not _can_render():
+        unseen -= {p for p in patterns if "camera" in p}
+    assert not unseen, f"documented but in neither bag: {sorted(unseen)}"

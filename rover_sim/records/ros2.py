@@ -1,10 +1,10 @@
 """A run's log as a ROS 2 bag: MCAP storage, CDR messages of standard types, ``metadata.yaml``.
 
 `export_ros2` reads ``RUN_DIR/run.mcap`` (`rover_sim.records.report.read_messages`, so a
-log cut short by a kill exports what it holds) and writes a bag that ``ros2 bag info``,
-``ros2 bag play``, RViz, PlotJuggler and Foxglove open: ROS 2 Jazzy's message definitions
-(`ROS_DISTRO`), serialised by ``rosbags``. What goes where, the frames and the choices are
-in docs/ros2.md; `BAG_TOPICS` is the same table in code.
+log cut short by a kill exports what it holds) and writes a bag in the form ``ros2 bag
+record`` gives one, for ``ros2 bag info`` and ``play``, RViz, PlotJuggler and Foxglove: ROS 2
+Jazzy's message definitions (`ROS_DISTRO`), serialised by ``rosbags``. What goes where, the frames and the choices are
+in docs/ros2.md (tests/test_ros2.py holds its topic table to the bags).
 
 Frames follow REP 105 (`FRAMES`): the log's ``world`` is ``map``; ``odom`` is ``map``
 (the simulation localises perfectly), sent once as a static identity on ``/tf_static``;
@@ -52,7 +52,6 @@ from rover_sim.records.schemas import (
 )
 
 __all__ = [
-    "BAG_TOPICS",
     "FRAMES",
     "METRIC_FIELDS",
     "ROS_DISTRO",
@@ -75,7 +74,6 @@ FRAMES: Mapping[str, str] = {WORLD_FRAME: MAP_FRAME, ROVER_FRAME: BASE_FRAME}
 
 TF_STATIC_TOPIC = "/tf_static"
 PATH_TOPIC = "/rover/path"
-WHEELS_BAG_TOPIC = WHEELS_TOPIC
 TRUTH_TOPIC = "/field/truth"
 SAMPLES_TOPIC = "/samples"
 PLAN_TOPIC = "/plan"
@@ -85,23 +83,6 @@ METRICS_PREFIX = "/metrics/"
 CAMERA_SUFFIX = "/compressed"
 #: Image encoding of the model's mean and variance and of the truth (sensor_msgs image_encodings).
 FLOAT_ENCODING = "32FC1"
-
-#: Bag topic (or prefix, ending in "/") -> (type, source in the log): docs/ros2.md's table.
-BAG_TOPICS: Mapping[str, tuple[str, str]] = {
-    TF_STATIC_TOPIC: ("tf2_msgs/msg/TFMessage", "(map -> odom identity, once)"),
-    TF_TOPIC: ("tf2_msgs/msg/TFMessage", TF_TOPIC),
-    POSE_TOPIC: ("geometry_msgs/msg/PoseStamped", POSE_TOPIC),
-    PATH_TOPIC: ("nav_msgs/msg/Path", f"{POSE_TOPIC} (at each {METRICS_TOPIC} sample)"),
-    WHEELS_BAG_TOPIC: ("diagnostic_msgs/msg/DiagnosticArray", WHEELS_TOPIC),
-    CAMERA_TOPIC_PREFIX: ("sensor_msgs/msg/CompressedImage", CAMERA_TOPIC_PREFIX + "<name>"),
-    MEAN_TOPIC: ("sensor_msgs/msg/Image", MEAN_TOPIC),
-    VARIANCE_TOPIC: ("sensor_msgs/msg/Image", VARIANCE_TOPIC),
-    TRUTH_TOPIC: ("sensor_msgs/msg/Image", GRID_TOPIC),
-    SAMPLES_TOPIC: ("visualization_msgs/msg/MarkerArray", SCENE_TOPIC),
-    PLAN_TOPIC: ("visualization_msgs/msg/MarkerArray", SCENE_TOPIC),
-    METRICS_PREFIX: ("std_msgs/msg/Float64", METRICS_TOPIC),
-    FAULTS_TOPIC: ("diagnostic_msgs/msg/DiagnosticArray", FAULTS_TOPIC),
-}
 
 
 def _number_fields(schema: Mapping[str, Any], prefix: str = "") -> Iterator[str]:
@@ -454,7 +435,7 @@ class _Converter:
             (ok, f"wheel {name}", "", {q: wheels[q][i] for q in quantities})
             for i, name in enumerate(wheels["wheels"])
         ]
-        self._emit(WHEELS_BAG_TOPIC, time_ns, self.m.diagnostics(time_ns, statuses))
+        self._emit(WHEELS_TOPIC, time_ns, self.m.diagnostics(time_ns, statuses))
 
 
 # -- writing the bag -------------------------------------------------------------------------
