@@ -17,17 +17,19 @@ import shutil
 from collections import Counter, defaultdict
 from pathlib import Path
 
-import numpy as np
-import pytest
-import yaml
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-
-from rover_sim.cli import main
-from rover_sim.records import ros2
-from rover_sim.records.report import read_run
-
+# MuJoCo binds its GL backend when it is first imported (the physics run's cameras):
+# headless EGL unless the environment says otherwise.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+
+from rover_sim.cli import main  # noqa: E402
+from rover_sim.records import ros2  # noqa: E402
+from rover_sim.records.report import read_run  # noqa: E402
 
 GRID_ARGS = ["--mode", "grid", "--terrain", "parabola", "--samples", "12", "--no-render", "--quiet"]
 #: A short physics run on a deformable soil (so it logs the wheels), with its cameras
