@@ -637,3 +637,16 @@ def test_the_docs_topic_table_is_the_bags(runs):
     if not _can_render():
         unseen -= {p for p in patterns if "camera" in p}
     assert not unseen, f"documented but in neither bag: {sorted(unseen)}"
+
+
+def test_a_ros2_folder_that_is_no_bag_is_never_deleted(tmp_path, capsys):
+    out = tmp_path / "run"
+    workspace = out / "ros2" / "src"  # a ROS 2 workspace, say, where a run goes
+    workspace.mkdir(parents=True)
+    (workspace / "package.xml").write_text("<package/>")
+    capsys.readouterr()
+    code = main(["run", *GRID_ARGS, "--ros2", "--overwrite", "--out", str(out)])
+    _refused(code, capsys.readouterr().err, "not a ROS 2 bag")
+    assert not (out / "run.mcap").exists()  # refused before the run
+    assert main(["run", *GRID_ARGS, "--overwrite", "--out", str(out)]) == 0  # no bag asked: left alone
+    assert (workspace / "package.xml").read_text() == "<package/>"

@@ -56,7 +56,9 @@ __all__ = [
     "METRIC_FIELDS",
     "ROS_DISTRO",
     "Ros2Export",
+    "check_bag_dir",
     "export_ros2",
+    "is_bag",
     "require_rosbags",
 ]
 
@@ -497,15 +499,26 @@ def _write_bag(
     return counts
 
 
-def _check_out(bag_dir: Path, *, overwrite: bool) -> None:
+def is_bag(path: Path) -> bool:
+    """Whether ``path`` is a bag folder (it has ``metadata.yaml``), which a rewrite may replace."""
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def check_bag_dir(bag_dir: Path, *, overwrite: bool) -> None:
+    """Refuse a ``bag_dir`` that a new bag may not take: a file, an existing folder without
+    ``overwrite``, or with it a folder that is neither a bag nor empty (never deleted).
+
+    Raises:
+        UserError: naming the folder and what would be accepted.
+    """
     if bag_dir.exists() and not bag_dir.is_dir():
-        raise UserError(f"--out {str(bag_dir)!r} is a file; give a folder for the bag")
+        raise UserError(f"{str(bag_dir)!r} is a file; the ROS 2 bag needs a folder there")
     if bag_dir.is_dir():
         if not overwrite:
             raise UserError(
                 f"{str(bag_dir)!r} exists; pass --overwrite to replace it or choose another --out"
             )
-        if any(bag_dir.iterdir()) and not (bag_dir / "metadata.yaml").is_file():
+        if any(bag_dir.iterdir()) and not is_bag(bag_dir):
             raise UserError(
                 f"{str(bag_dir)!r} is not a ROS 2 bag (it has no metadata.yaml); "
                 "--overwrite replaces only a bag or an empty folder"
@@ -534,7 +547,7 @@ def export_ros2(
     if not log_path.is_file():
         raise UserError(f"{str(run_dir)!r} has no run.mcap to export; give a `rover-sim run` --out folder")
     bag_dir = run_dir / "ros2" if bag_dir is None else Path(bag_dir)
-    _check_out(bag_dir, overwrite=overwrite)
+    check_bag_dir(bag_dir, overwrite=overwrite)
     require_rosbags()
     try:
         messages, error = read_messages(log_path)

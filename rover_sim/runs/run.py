@@ -307,7 +307,12 @@ def prepare_out_dir(out: Path, *, overwrite: bool, check_only: bool = False) -> 
     """
     if out.exists() and not out.is_dir():
         raise UserError(f"output path {str(out)!r} exists and is not a folder")
-    earlier = [name for name in RUN_FILES if (out / name).exists()]
+    from rover_sim.records.ros2 import is_bag
+
+    # A folder named like the bag that is no bag (a ROS workspace, say) is not the run's.
+    earlier = [
+        name for name in RUN_FILES if (out / name).exists() and (name != ROS2_BAG or is_bag(out / name))
+    ]
     if earlier and not overwrite:
         what = "a run" if "metrics.json" in earlier else "an unfinished run"
         raise UserError(
@@ -467,6 +472,10 @@ class Run:
             from rover_sim.records.viewer import require_viewer
 
             require_viewer()  # no display: one line now, and nothing written
+        if out is not None and config.ros2 and record:
+            from rover_sim.records.ros2 import check_bag_dir
+
+            check_bag_dir(out / ROS2_BAG, overwrite=True)  # a folder in the bag's way: refused now
         if out is not None:  # only once the inputs are known to be good: bad input writes nothing
             prepare_out_dir(out, overwrite=overwrite)
         callbacks = list(setup.callbacks)
