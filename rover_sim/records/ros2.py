@@ -600,7 +600,11 @@ def _write_atomically(
 ) -> dict[str, int]:
     """``write`` the bag into a temporary folder beside ``bag_dir``, then rename it into place
     (replacing an earlier bag only then). The bag keeps its own name inside the temporary
-    folder, so the storage file's name that metadata.yaml records stays right."""
+    folder, so the storage file's name that metadata.yaml records stays right.
+
+    A folder cannot be swapped for another in one rename: the earlier bag is moved aside,
+    the new one in, and the earlier one back if that fails. Only a process killed between
+    the two renames (microseconds) leaves the earlier bag in the hidden temporary folder."""
     bag_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=bag_dir.parent, prefix=f".{bag_dir.name}."))
     try:
