@@ -438,7 +438,7 @@ def test_a_cut_off_log_exports_what_it_holds_with_a_note(runs, tmp_path, capsys)
     data = (runs["physics"] / "run.mcap").read_bytes()
     (cut / "run.mcap").write_bytes(data[: int(len(data) * 0.6)])
     held = read_run(cut / "run.mcap")
-    assert not held.complete and 0 < held.samples_read < 3
+    assert not held.complete and held.samples_read < 3  # (0 where images fill the first 60 %)
     code, _, err = _export(capsys, str(cut))
     assert code == 0 and "incomplete" in err and f"{held.samples_read} of 3 samples" in err
     found = bag_messages(cut / "ros2")
@@ -459,6 +459,7 @@ def test_bad_inputs_are_one_line_and_exit_2(runs, tmp_path, capsys):
     _refused(
         *_export(capsys, str(runs["grid"]), "--out", str(tmp_path / "file"), "--overwrite")[::2], "is a file"
     )
+    _refused(*_export(capsys, str(runs["grid"]), "--out", str(tmp_path / "file" / "bag"))[::2], "is a file")
     other = tmp_path / "precious"
     other.mkdir()
     (other / "notes.txt").write_text("keep me")

@@ -62,10 +62,10 @@ __all__ = [
     "require_rosbags",
 ]
 
-#: The ROS 2 distribution whose message definitions the bag embeds, and whose ``ros2 bag``
-#: reads its metadata (version 9). Jazzy is the long-term release (supported to 2029).
+#: The ROS 2 distribution whose message definitions (and type hashes) the bag embeds, and
+#: whose ``ros2 bag`` its metadata is written for. Jazzy is the long-term release (to 2029).
 ROS_DISTRO = "jazzy"
-#: rosbag2 metadata version Jazzy writes (9 adds ``ros_distro``; Humble reads up to 5).
+#: The rosbag2 metadata version Jazzy's ``ros2 bag record`` writes.
 METADATA_VERSION = 9
 
 MAP_FRAME = "map"
@@ -511,8 +511,9 @@ def check_bag_dir(bag_dir: Path, *, overwrite: bool) -> None:
     Raises:
         UserError: naming the folder and what would be accepted.
     """
-    if bag_dir.exists() and not bag_dir.is_dir():
-        raise UserError(f"{str(bag_dir)!r} is a file; the ROS 2 bag needs a folder there")
+    blocker = next((p for p in (bag_dir, *bag_dir.parents) if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise UserError(f"{str(blocker)!r} is a file; the ROS 2 bag {str(bag_dir)!r} needs a folder there")
     if bag_dir.is_dir():
         if not overwrite:
             raise UserError(
