@@ -138,6 +138,7 @@ def test_every_topic_has_its_standard_type_and_the_logs_count(runs, mode):
         "/field/truth": ("sensor_msgs/msg/Image", 1),
         "/samples": ("visualization_msgs/msg/MarkerArray", len(log["/scene"])),
         "/plan": ("visualization_msgs/msg/MarkerArray", len(log["/scene"])),
+        "/planning_grid": ("visualization_msgs/msg/MarkerArray", 1),
         "/metrics/value": ("std_msgs/msg/Float64", len(samples)),
         "/metrics/rms": ("std_msgs/msg/Float64", sum(s["rms"] is not None for s in samples)),
     }
@@ -180,7 +181,7 @@ def test_frames_follow_rep_105(runs, mode):
         assert [(x.header.frame_id, x.child_frame_id) for x in message.transforms] == [("odom", "base_link")]
     for topic in ("/rover/pose", "/rover/path", "/model/mean", "/model/variance", "/field/truth"):
         assert {m.header.frame_id for _, _, _, m in found[topic]} == {"map"}, topic
-    for topic in ("/samples", "/plan"):
+    for topic in ("/samples", "/plan", "/planning_grid"):
         assert {k.header.frame_id for _, _, _, m in found[topic] for k in m.markers} == {"map"}
     for _, _, _, path in found["/rover/path"]:
         assert {pose.header.frame_id for pose in path.poses} == {"map"}
@@ -199,11 +200,12 @@ def test_stamps_and_receive_times_are_the_logs_times(runs, mode):
         "/rover/path": "/metrics",
         "/metrics/value": "/metrics",
         "/field/truth": "/grid",
+        "/planning_grid": None,  # the first /scene's time
         **{t + "/compressed": t for t in log if t.startswith("/camera/")},
     }
     for topic, source in sources.items():
         times = [item[0] for item in found[topic]]
-        assert times == [t for t, _ in log[source]], topic
+        assert times == ([t for t, _ in log[source]] if source else [log["/scene"][0][0]]), topic
         assert times == sorted(times), topic
         assert [item[1] for item in found[topic]] == times, topic  # publish time too
         for time, _, _, message in found[topic]:
@@ -398,6 +400,7 @@ def test_metadata_yaml_has_what_ros2_bag_info_reads_and_agrees_with_the_file(run
     assert {name: kind for name, (kind, _, _) in topics.items()} == {t: v[0][2] for t, v in found.items()}
     # As ros2 bag records /tf_static: transient local, so that a late listener still gets it.
     assert topics["/tf_static"][2] == "transient_local" and topics["/tf"][2] == "volatile"
+    assert topics["/planning_grid"][2] == topics["/field/truth"][2] == "transient_local"
     # The summary section of the MCAP file counts the same.
     with open(bag_dir / "ros2.mcap", "rb") as stream:
         summary = make_reader(stream).get_summary()
@@ -651,3 +654,15 @@ def test_a_ros2_folder_that_is_no_bag_is_never_deleted(tmp_path, capsys):
     assert not (out / "run.mcap").exists()  # refused before the run
     assert main(["run", *GRID_ARGS, "--overwrite", "--out", str(out)]) == 0  # no bag asked: left alone
     assert (workspace / "package.xml").read_text() == "<package/>"
+
+
+def test_the_planning_grid_is_the_logs_wireframe_once(runs):
+    log, found = log_messages(runs["grid"]), bag(runs["grid"])
+    ((_, _, _, drawn),) = found["/planning_grid"]
+    logged = next(e for e in log["/scene"][0][1]["entities"] if e["id"] == "planning_grid")["lines"]
+    assert len(drawn.markers) == len(logged) > 0
+    assert [m.id for m in drawn.markers] == list(range(len(logged)))
+    for marker, line in zip(drawn.markers, logged, strict=True):
+        assert marker.type == 4 and marker.ns == "planning_grid"  # LINE_STRIP
+        assert [(p.x, p.y, p.z) for p in marker.points] == [(p["x"], p["y"], p["z"]) for p in line["points"]]
+        assert marker.scale.x == pytest.approx(0.02 * log["/grid"][0][1]["spacing_m"])

@@ -79,6 +79,9 @@ PATH_TOPIC = "/rover/path"
 TRUTH_TOPIC = "/field/truth"
 SAMPLES_TOPIC = "/samples"
 PLAN_TOPIC = "/plan"
+GRID_MARKERS_TOPIC = "/planning_grid"
+#: Topics sent once and latched (transient local), as ``ros2 bag record`` stores ``/tf_static``.
+LATCHED_TOPICS = (TF_STATIC_TOPIC, TRUTH_TOPIC, GRID_MARKERS_TOPIC)
 METRICS_PREFIX = "/metrics/"
 #: A camera ``/camera/<name>`` of the log is ``/camera/<name>/compressed`` in the bag: the
 #: compressed transport of image_transport's base topic ``/camera/<name>``.
@@ -213,10 +216,23 @@ class _Messages:
         )
 
     def marker(
-        self, time_ns: int, namespace: str, index: int, kind: int, primitive: Mapping[str, Any]
+        self,
+        time_ns: int,
+        namespace: str,
+        index: int,
+        kind: int,
+        primitive: Mapping[str, Any],
+        *,
+        line_width_m: float | None = None,
     ) -> Any:
-        """A marker from a foxglove.SceneEntity primitive (pose, size, colour), in ``map``."""
-        size, colour = primitive["size"], primitive["color"]
+        """A marker from a foxglove.SceneEntity primitive (pose, colour, and a size or, for a
+        line, its points, drawn ``line_width_m`` wide), in ``map``."""
+        colour = primitive["color"]
+        size = primitive["size"] if line_width_m is None else {"x": line_width_m, "y": 0.0, "z": 0.0}
+        point = self["geometry_msgs/msg/Point"]
+        points = [
+            point(x=float(p["x"]), y=float(p["y"]), z=float(p["z"])) for p in primitive.get("points", [])
+        ]
         return self["visualization_msgs/msg/Marker"](
             header=self.header(time_ns, MAP_FRAME),
             ns=namespace,
@@ -232,7 +248,7 @@ class _Messages:
             ),
             lifetime=self["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),  # forever
             frame_locked=False,
-            points=[],
+            points=points,
             colors=[],
             texture_resource="",
             texture=self["sensor_msgs/msg/CompressedImage"](
@@ -294,6 +310,7 @@ class _Converter:
         self.lattice: dict[str, Any] | None = None
         self._path: list[Any] = []
         self._latest_pose: Any = None
+        self._grid_drawn = False
         #: Log topics this exporter does not know (a newer log): left out, and said so.
         self.skipped: set[str] = set()
         self._last_path_xyz: tuple[float, float, float] | None = None
@@ -397,6 +414,19 @@ class _Converter:
             found = entities.get(entity_id, {}).get(primitives, [])
             markers = [self.m.marker(time_ns, entity_id, i, kind, item) for i, item in enumerate(found)]
             self._emit(topic, time_ns, self.m["visualization_msgs/msg/MarkerArray"](markers=markers))
+        if not self._grid_drawn and "planning_grid" in entities:
+            # The lattice draped over the ground, once (it never changes): the log's lines,
+            # which it draws a pixel wide, a fiftieth of a grid spacing wide here.
+            self._grid_drawn = True
+            width = 0.02 * (self.lattice["spacing_m"] if self.lattice is not None else 1.0)
+            lines = entities["planning_grid"]["lines"]
+            markers = [
+                self.m.marker(time_ns, "planning_grid", i, marker.LINE_STRIP, line, line_width_m=width)
+                for i, line in enumerate(lines)
+            ]
+            self._emit(
+                GRID_MARKERS_TOPIC, time_ns, self.m["visualization_msgs/msg/MarkerArray"](markers=markers)
+            )
 
     def _model_grid(self, topic: str) -> Callable[[int, dict[str, Any]], None]:
         def convert(time_ns: int, grid: dict[str, Any]) -> None:
@@ -445,7 +475,7 @@ class _Converter:
 
 def _qos(*, latched: bool) -> Any:
     """The offered QoS profile ``ros2 bag record`` stores: reliable, and for a latched topic
-    (``/tf_static``, the truth) transient local with depth 1, so that ``ros2 bag play``
+    (`LATCHED_TOPICS`) transient local with depth 1, so that ``ros2 bag play``
     offers it to listeners that join late, as tf2 expects of ``/tf_static``."""
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
@@ -483,7 +513,7 @@ def _write_bag(
         # Stable: messages of one time keep the log's order; per topic time never decreases.
         for time_ns, topic, message in sorted(messages, key=lambda item: item[0]):
             if topic not in connections:
-                latched = topic in (TF_STATIC_TOPIC, TRUTH_TOPIC)
+                latched = topic in LATCHED_TOPICS
                 connections[topic] = writer.add_connection(
                     topic,
                     message.__msgtype__,
