@@ -666,3 +666,28 @@ def test_the_planning_grid_is_the_logs_wireframe_once(runs):
         assert marker.type == 4 and marker.ns == "planning_grid"  # LINE_STRIP
         assert [(p.x, p.y, p.z) for p in marker.points] == [(p["x"], p["y"], p["z"]) for p in line["points"]]
         assert marker.scale.x == pytest.approx(0.02 * log["/grid"][0][1]["spacing_m"])
+
+
+#: The RIHS01 type hashes ROS 2 Jazzy itself gives these types (as ``ros2 topic info -v``
+#: reports them), written down here from outside rosbags: a bag whose hashes differ would
+#: not match a Jazzy publisher's or subscriber's type.
+JAZZY_TYPE_HASHES = {
+    "tf2_msgs/msg/TFMessage": "e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
+    "geometry_msgs/msg/PoseStamped": "10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    "nav_msgs/msg/Path": "1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b",
+    "sensor_msgs/msg/Image": "d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47",
+    "sensor_msgs/msg/CompressedImage": "15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a",
+    "visualization_msgs/msg/MarkerArray": "86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf",
+    "std_msgs/msg/Float64": "705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a",
+    "diagnostic_msgs/msg/DiagnosticArray": "5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
+}
+
+
+def test_type_hashes_are_jazzys(runs):
+    found = {}
+    for entry in _metadata(runs["physics"] / "ros2")["topics_with_message_count"]:
+        meta = entry["topic_metadata"]
+        found[meta["type"]] = meta["type_description_hash"]
+    assert set(found) <= set(JAZZY_TYPE_HASHES)
+    for kind, digest in found.items():
+        assert digest == "RIHS01_" + JAZZY_TYPE_HASHES[kind], kind
