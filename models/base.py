@@ -47,6 +47,18 @@ class Model(ABC):
         """
         return None
 
+    def condition(self, X: np.ndarray, y: np.ndarray) -> bool:
+        """Add k observations, (k, d) float64 inputs and (k,) float64 targets, to the
+        fitted model at its current hyperparameters, without optimising them again: the
+        posterior the same prior gives with those samples too (BoTorch's
+        ``condition_on_observations``). Used to plan several waypoints ahead of their
+        measurements (``rover-sim suggest --next``).
+
+        Optional: False (the default) means this model cannot, and is left unchanged; the
+        caller fits instead. True: done, in place.
+        """
+        return False
+
     def prior_variance(self) -> float | None:
         """The latent function's prior variance at one point under the model's current
         hyperparameters (what `predict` gives far from every sample), or None (the

@@ -404,6 +404,33 @@ class GPModel(Model):
         self.last_evaluations, self.last_path, self.last_jitter = 0, "update", None
         return True
 
+    def condition(self, X: np.ndarray, y: np.ndarray) -> bool:
+        """Add (k, d) inputs and (k,) targets to the posterior at the fitted
+        hyperparameters (see `Model.condition`): exact, the Cholesky factor grown by one row
+        per point (`_Posterior.extended`). The variance it gives does not depend on ``y``;
+        with ``y`` the model's own mean there, the mean stays as it was.
+
+        False (the model unchanged) for the paper's Adam schedule, which rebuilds the GP
+        at every fit, and where a point would make the kernel matrix singular.
+        """
+        if not isinstance(self._model, _Posterior) or self._d is None:
+            return False
+        X = as_inputs(X, "conditioning", self._d)
+        y = np.asarray(y, dtype=np.float64)
+        if y.shape != (X.shape[0],) or not np.all(np.isfinite(y)):
+            raise ModelError(f"conditioning targets must be {X.shape[0]} finite numbers, got shape {y.shape}")
+        grown: _Posterior | None = self._model
+        for point, target in zip(X, y, strict=True):
+            grown = grown.extended(point, float(target))
+            if grown is None:
+                return False
+        self._model = grown
+        # The data is no longer one the optimiser fitted: the next `fit` optimises anew.
+        self._X = None
+        self.last_path = "update"
+        self.last_evaluations = 0
+        return True
+
     def _fit_direct(self, X: np.ndarray, y: np.ndarray) -> None:
         objective = _Objective(X, y)
         cold = np.zeros(3 + X.shape[1])

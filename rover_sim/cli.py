@@ -483,6 +483,101 @@ def _foxglove_layout(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Run options that ``rover-sim suggest`` does not take: it plans on a DEM (not a named
+#: terrain), in grid mode, and writes no video; the physics options are never in play.
+SUGGEST_EXCLUDED = ("terrain", "mode", "render", "view", "frame_rate_hz", "world_scale")
+
+
+def _add_suggest(commands: Any) -> None:
+    from rover_sim.runs.options import add_flags, run_options
+
+    suggest = commands.add_parser(
+        "suggest",
+        help="the learner on field data: from measurements so far, a DEM and the rover's position, "
+        "the next waypoints (GeoJSON), the model's mean and variance (GeoTIFFs) and a map",
+    )
+    given = suggest.add_argument_group("measurements")
+    given.add_argument(
+        "--measurements",
+        required=True,
+        metavar="CSV",
+        help="measurements so far, in the order taken: a header x,y,value (metres in the DEM's CRS) or "
+        "lon,lat,value (degrees), then one row per measurement",
+    )
+    given.add_argument(
+        "--at",
+        required=True,
+        metavar="X,Y",
+        help="where the rover is now, in the CSV's coordinates (X,Y metres, or LON,LAT degrees)",
+    )
+    given.add_argument(
+        "--next", type=int, default=1, metavar="N", help="how many waypoints to propose (default 1)"
+    )
+    given.add_argument(
+        "--strict",
+        action="store_true",
+        help="any rejected row is an error (default: recorded in suggest.json)",
+    )
+    physics = tuple(o.name for o in run_options() if o.spec.physics_only)
+    add_flags(suggest, exclude=(*SUGGEST_EXCLUDED, *physics))
+    output = suggest.add_argument_group("output")
+    output.add_argument("--out", required=True, metavar="DIR", help="folder to write (must be empty or new)")
+    output.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
+    suggest.set_defaults(handler=_suggest)
+
+
+def _suggest(args: argparse.Namespace) -> int:
+    from rover_sim.runs.run import _version, load_terrain
+    from rover_sim.runs.suggest import (
+        parse_position,
+        prepare_suggest_dir,
+        read_measurements,
+        suggest,
+        write_suggestions,
+    )
+
+    config = _config(args)
+    if not config.dem:
+        raise UserError(
+            "suggest plans on a DEM: give --dem DEM.tif (and --science FIELD.tif if the field is not the elevation)"
+        )
+    config = dataclasses.replace(config, mode="grid")
+    config.validate()
+    out = Path(args.out)
+    prepare_suggest_dir(out, overwrite=args.overwrite, check_only=True)  # refuse before the work
+    terrain = load_terrain(config)
+    table = read_measurements(args.measurements, terrain)
+    if table.rejected and args.strict:
+        first = table.rejected[0]
+        raise UserError(
+            f"{args.measurements}: {len(table.rejected)} rows rejected (--strict), the first row {first.row}: {first.reason}"
+        )
+    at = parse_position(args.at, table.coordinates, terrain)
+    result = suggest(config, table, at, terrain=terrain, next_n=args.next)
+    written = write_suggestions(
+        result, out, dem=str(config.dem), version=_version(), overwrite=args.overwrite
+    )
+    if table.rejected:
+        print(
+            f"rover-sim: warning: {len(table.rejected)} of {len(table.rejected) + len(table.accepted)} rows rejected "
+            f"(reasons in {out / 'suggest.json'}); the first, row {table.rejected[0].row}: {table.rejected[0].reason}",
+            file=sys.stderr,
+        )
+    if result.stopped:
+        print(f"rover-sim: warning: {result.stopped}", file=sys.stderr)
+    print(
+        f"{config.model} + {config.strategy}: {len(result.suggestions)} suggestions after {len(table.accepted)} measurements"
+    )
+    for item in result.suggestions:
+        predicted = "" if item.mean is None else f", mean {item.mean:.4g}, variance {item.variance:.3g}"
+        print(
+            f"  {item.order}. x {item.xy_map_m[0]:.6g}, y {item.xy_map_m[1]:.6g} (cell {item.cell[0]}, {item.cell[1]}){predicted}"
+        )
+    for path in written:
+        print(f"  wrote {path}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="rover-sim",
@@ -605,6 +700,7 @@ def _parser() -> argparse.ArgumentParser:
         "--run", metavar="DIR", help="a run folder: the top-down view fits its planning grid (default: 40 m)"
     )
     layout.set_defaults(handler=_foxglove_layout)
+    _add_suggest(commands)
     return parser
 
 

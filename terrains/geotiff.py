@@ -57,6 +57,8 @@ from terrains.base import (
 __all__ = [
     "KNOWN_PROJECTIONS",
     "read_geotiff",
+    "lon_lat_from_map_m",
+    "map_m_from_lon_lat",
     "read_projection",
     "write_geotiff",
     "write_raster_pair",
@@ -187,6 +189,88 @@ ORIGINAL_SCIENCE_NODATA = -9999.0
 DEFAULT_MIN_SPACING_M = 250.0  # without a science raster: at least this ...
 DEFAULT_SPACING_DEM_PIXELS = 10  # ... or this many DEM pixels, whichever is larger
 DEFAULT_MAX_SWATH_M = 6000.0  # the paper's largest swath
+
+
+# ---------------------------------------------------------------------------------------
+# Longitude and latitude
+# ---------------------------------------------------------------------------------------
+
+
+def _polar_sphere_radius_m(projection: Projection | None) -> float:
+    """The sphere's radius of a south polar stereographic ``projection`` (the Moon's,
+    `MOON_SOUTH_POLAR_STEREOGRAPHIC`, or the same on another sphere) whose longitude and
+    latitude this module converts; TerrainError naming the projection for any other."""
+    if projection is None or projection.kind != "projected":
+        stated = "no CRS" if projection is None else "map coordinates in metres but no named projection"
+        raise TerrainError(
+            f"the DEM states {stated}, so longitude and latitude cannot be placed on it; give x and y in "
+            "the DEM's own metres, or a DEM whose GeoKeys state its projection"
+        )
+    parameters = dict(projection.parameters)
+    expected = {
+        "latitude_of_natural_origin_deg": -90.0,
+        "longitude_of_natural_origin_deg": 0.0,
+        "scale_factor_at_natural_origin": 1.0,
+        "false_easting_m": 0.0,
+        "false_northing_m": 0.0,
+    }
+    radius = projection.semi_major_axis_m
+    if (
+        projection.method != "polar_stereographic"
+        or parameters.keys() != expected.keys()
+        or any(not math.isclose(parameters[k], v, abs_tol=1e-12) for k, v in expected.items())
+        or radius is None
+        or projection.semi_minor_axis_m is None
+        or not math.isclose(radius, projection.semi_minor_axis_m, rel_tol=1e-12)
+        or projection.prime_meridian_deg != 0.0
+    ):
+        named = projection.authority_code or (f"EPSG:{projection.epsg}" if projection.epsg else None)
+        raise TerrainError(
+            f"longitude and latitude convert only to a south polar stereographic map on a sphere "
+            f"({MOON_SOUTH_POLAR_STEREOGRAPHIC.authority_code} and the same on another body); the DEM is in "
+            f"{named or projection.name or projection.method or 'an unnamed projection'!r}: convert the "
+            "points to its x and y in metres first (e.g. with cs2cs or gdaltransform)"
+        )
+    return float(radius)
+
+
+def map_m_from_lon_lat(
+    projection: Projection | None, longitude_deg: np.ndarray, latitude_deg: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Map coordinates (x_m, y_m) in ``projection`` of planetocentric longitudes and
+    latitudes in degrees (east positive), any matching shapes: the south polar
+    stereographic on the projection's sphere (`terrains.lunar.south_polar_stereographic_xy_m`).
+
+    Raises:
+        TerrainError: a projection this cannot convert to (`_polar_sphere_radius_m`).
+    """
+    from terrains.lunar import south_polar_stereographic_xy_m
+
+    radius_m = _polar_sphere_radius_m(projection)
+    x, y = south_polar_stereographic_xy_m(
+        np.asarray(latitude_deg, dtype=np.float64),
+        np.asarray(longitude_deg, dtype=np.float64),
+        radius_m=radius_m,
+    )
+    return np.asarray(x), np.asarray(y)
+
+
+def lon_lat_from_map_m(
+    projection: Projection | None, x_m: np.ndarray, y_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of `map_m_from_lon_lat`: (longitude_deg, latitude_deg), longitude in
+    (-180, 180].
+
+    Raises:
+        TerrainError: as `map_m_from_lon_lat`.
+    """
+    from terrains.lunar import south_polar_stereographic_lat_lon_deg
+
+    radius_m = _polar_sphere_radius_m(projection)
+    latitude, longitude = south_polar_stereographic_lat_lon_deg(
+        np.asarray(x_m, dtype=np.float64), np.asarray(y_m, dtype=np.float64), radius_m=radius_m
+    )
+    return np.asarray(longitude), np.asarray(latitude)
 
 
 # ---------------------------------------------------------------------------------------

@@ -312,6 +312,9 @@ class Episode:
         tip_over_ends_run: a tip-over ends the mission.
         view: the terrain as the strategy knows it, from the orbital map
             (`rover_sim.episode.orbital`); default the exact map, ``terrain_view(terrain)``.
+        start_xy_m: (2,) where the rover starts, metres; default the cell the seed draws.
+            The seed's other streams (the strategy's generator, the noise) are the same
+            either way.
 
     Attributes:
         grid: the planning grid (`strategies.base.Grid`).
@@ -345,6 +348,7 @@ class Episode:
         recovery_s: float = 0.0,
         tip_over_ends_run: bool = False,
         view: TerrainView | None = None,
+        start_xy_m: np.ndarray | None = None,
     ) -> None:
         if not (math.isfinite(recovery_s) and recovery_s >= 0):
             raise ValueError(f"recovery_s must be a finite number >= 0, got {recovery_s!r}")
@@ -383,7 +387,10 @@ class Episode:
         )
         self._noise_sd = math.sqrt(noise_variance)
         self.grid = grid_of(terrain)
-        self.start_xy_m = terrain.grid_xy_m[int(start_rng.integers(terrain.num_cells))].copy()
+        drawn_start = terrain.grid_xy_m[int(start_rng.integers(terrain.num_cells))]
+        self.start_xy_m = np.array(drawn_start if start_xy_m is None else start_xy_m, dtype=np.float64)
+        if self.start_xy_m.shape != (2,) or not np.all(np.isfinite(self.start_xy_m)):
+            raise ValueError(f"start_xy_m must be a finite (2,) position, got {start_xy_m!r}")
         self.samples: list[Sample] = []
         self.rms: list[float | None] = []
         self.mean_variance: list[float | None] = []
@@ -445,20 +452,9 @@ class Episode:
         Raises:
             RuntimeError: the run is over (`observation` is None).
         """
-        observation = self.observation
-        if observation is None:
-            raise RuntimeError(f"the episode is over (ended by {self.ended_by}); start another")
+        self._ongoing()
         terrain, grid, index = self.terrain, self.grid, len(self.samples)
-        if unusable is None:
-            waypoint, rejection = _validated_waypoint(proposal, terrain)
-        else:
-            waypoint, rejection = None, f"{unusable}: {np.asarray(proposal, dtype=np.float64).tolist()}"
-        if waypoint is None:
-            # An unusable proposal never reaches the rover: take the nearest unsampled cell.
-            free = np.flatnonzero(~observation.sampled_mask)
-            waypoint = terrain.grid_xy_m[
-                free[np.argmin(np.sum((terrain.grid_xy_m[free] - self.position) ** 2, 1))]
-            ]
+        waypoint, rejection = self.waypoint(proposal, unusable=unusable)
         mover = self.mover
         move = (
             mover.move(waypoint, limits=self.ledger.leg_limits()) if self.budget.any else mover.move(waypoint)
@@ -482,6 +478,90 @@ class Episode:
             leg=move.leg,
             stopped_by=move.stopped_by,
         )
+        return self._book(sample, move, leg_start, self.fitter)
+
+    def waypoint(self, proposal: object, *, unusable: str | None = None) -> tuple[np.ndarray, str | None]:
+        """The (2,) waypoint, metres, that `step` goes toward for ``proposal``, and why the
+        proposal itself could not be used (then the waypoint is the unsampled cell nearest
+        the rover), else None. ``unusable``: as for `step`.
+
+        Raises:
+            RuntimeError: the run is over (`observation` is None).
+        """
+        observation = self._ongoing()
+        terrain = self.terrain
+        if unusable is None:
+            waypoint, rejection = _validated_waypoint(proposal, terrain)
+        else:
+            waypoint, rejection = None, f"{unusable}: {np.asarray(proposal, dtype=np.float64).tolist()}"
+        if waypoint is None:
+            # An unusable proposal never reaches the rover: take the nearest unsampled cell.
+            free = np.flatnonzero(~observation.sampled_mask)
+            waypoint = terrain.grid_xy_m[
+                free[np.argmin(np.sum((terrain.grid_xy_m[free] - self.position) ** 2, 1))]
+            ]
+        return waypoint, rejection
+
+    def record(
+        self,
+        xy_m: np.ndarray,
+        value: float,
+        *,
+        planned_xy_m: np.ndarray | None = None,
+        fitter: Fitter | None = None,
+    ) -> Sample:
+        """Book a measurement taken outside this episode (a rover in the field, a recorded
+        run's sample): the rover stands at ``xy_m`` (2,), metres, and measured ``value``
+        there. Nothing moves and no noise is added; the leg is the straight line from where
+        the rover was, as a grid leg, and is booked against the budgets as `step` books
+        one. Then the fit and the next observation, as after `step`'s own measurement.
+
+        Args:
+            xy_m: (2,) where the measurement was taken, metres.
+            value: what was measured there (noise included); its ``truth`` is unknown (NaN).
+            planned_xy_m: (2,) the waypoint the rover had been sent to (default ``xy_m``).
+            fitter: does this sample's fit instead of the episode's (a `Fitter`).
+
+        Raises:
+            RuntimeError: the run is over (`observation` is None).
+        """
+        self._ongoing()
+        position = np.array(xy_m, dtype=np.float64)
+        planned = position if planned_xy_m is None else np.asarray(planned_xy_m, dtype=np.float64)
+        leg_start = self.position
+        self.position = position
+        sample = Sample(
+            index=len(self.samples),
+            planned_xy_m=planned.copy(),
+            xy_m=position.copy(),
+            cell=self.grid.nearest(position),
+            value=float(value),
+            truth=math.nan,
+        )
+        return self._book(sample, Move(position.copy()), leg_start, self.fitter if fitter is None else fitter)
+
+    def relocate(self, xy_m: np.ndarray) -> None:
+        """The rover was moved to ``xy_m`` (2,), metres, without measuring (driven outside
+        this episode): the next observation, and the next leg, start there. The drive
+        itself is not booked against the budgets.
+
+        Raises:
+            RuntimeError: the run is over (`observation` is None).
+        """
+        observation = self._ongoing()
+        self.position = np.array(xy_m, dtype=np.float64)
+        self.observation = dataclasses.replace(observation, position_xy_m=self.position.copy())
+
+    def _ongoing(self) -> Observation:
+        """The current observation; RuntimeError once the run is over."""
+        if self.observation is None:
+            raise RuntimeError(f"the episode is over (ended by {self.ended_by}); start another")
+        return self.observation
+
+    def _book(self, sample: Sample, move: Move, leg_start: np.ndarray, fitter: Fitter | None) -> Sample:
+        """Append ``sample`` (reached by ``move`` from ``leg_start``), fit, score and book
+        it, call the callbacks and observe anew; returns the sample as booked."""
+        terrain, index, position = self.terrain, sample.index, self.position
         records = self.samples
         records.append(sample)
         if not move.reached:
@@ -493,11 +573,11 @@ class Episode:
             X = np.array([s.xy_m for s in records]) / terrain.metres_per_unit
             y = np.array([s.value for s in records])
             tic = time.perf_counter()
-            if self.fitter is None:
+            if fitter is None:
                 model.fit(X, y)
                 seconds = time.perf_counter() - tic
             else:
-                seconds = self.fitter(model, X, y)
+                seconds = fitter(model, X, y)
             toc = time.perf_counter()
             self.mean, self.variance = model.predict(self._model_grid)
             self.fit_seconds.append(seconds)

@@ -31,7 +31,15 @@ from rover_sim.episode.leg import LegReport
 from rover_sim.files import atomic_path
 from rover_sim.records.metrics_file import MetricsDocument
 
-__all__ = ["run_figures", "build_run_figures", "grid_image", "FIGURE_NAMES", "new_figure", "save_figure"]
+__all__ = [
+    "run_figures",
+    "build_run_figures",
+    "grid_image",
+    "FIGURE_NAMES",
+    "new_figure",
+    "save_figure",
+    "suggestion_map",
+]
 
 #: Files `run_figures` writes, in order.
 FIGURE_NAMES = ("maps.png", "curves.png", "trajectory.png")
@@ -914,4 +922,87 @@ def comparison_figure(
     bars.set_title("grid distance (light) and driven distance (hatched)", fontsize=10)
     first = records[0]
     figure.suptitle(f"{first.terrain} | {first.mode} mode | {len({d.seed for d in records})} seed(s)")
+    return save_figure(figure, path, dpi)
+
+
+def suggestion_map(
+    path: Path,
+    *,
+    grid_xy_m: np.ndarray,
+    cells: np.ndarray,
+    shape: Sequence[int],
+    mean: np.ndarray | None,
+    variance: np.ndarray | None,
+    samples_xy_m: np.ndarray,
+    rover_xy_m: np.ndarray,
+    suggestions_xy_m: np.ndarray,
+    field_label: str,
+    title: str,
+    dpi: int = 110,
+) -> Path:
+    """``rover-sim suggest``'s map: the model's mean and variance on the planning lattice
+    (blank before the first fit), with the measurements, the rover and the numbered
+    suggestions, in the DEM's map coordinates.
+
+    Args:
+        grid_xy_m: (m, 2) cell centres, metres in the DEM's CRS; ``cells`` (m, 2) their
+            (row, col), ``shape`` the lattice's (rows, cols).
+        mean, variance: (m,) the prediction on the cells, or None.
+        samples_xy_m: (n, 2) the measurements; rover_xy_m: (2,); suggestions_xy_m: (k, 2).
+    """
+    from matplotlib.colors import Normalize
+
+    grid_xy_m = np.asarray(grid_xy_m, dtype=np.float64)
+    spacing = _spacing_from(grid_xy_m, np.asarray(cells))
+    x0 = float(np.min(grid_xy_m[:, 0])) - spacing / 2
+    y0 = float(np.min(grid_xy_m[:, 1])) - spacing / 2
+    rows, cols = (int(n) for n in shape)
+    first_col, first_row = int(np.min(cells[:, 1])), int(np.min(cells[:, 0]))
+    extent = (
+        x0 - first_col * spacing,
+        x0 + (cols - first_col) * spacing,
+        y0 - first_row * spacing,
+        y0 + (rows - first_row) * spacing,
+    )
+    figure = new_figure(10.0, 5.0)
+    axes = figure.subplots(1, 2, sharex=True, sharey=True)
+    panels = [
+        (axes[0], mean, "prediction (mean)", FIELD_CMAP, field_label, False),
+        (axes[1], variance, "uncertainty (variance)", VARIANCE_CMAP, "predictive variance", True),
+    ]
+    for ax, values, label, cmap, bar, log in panels:
+        if values is not None:
+            image = grid_image(values, cells, shape)
+            norm = (_log_norm(image) if log else None) or Normalize(*_finite_range(image))
+            shown = ax.imshow(image, origin="lower", extent=extent, cmap=_cmap(cmap), norm=norm,
+                              interpolation="nearest")  # fmt: skip
+            figure.colorbar(shown, ax=ax, label=bar, shrink=0.85)
+        else:
+            _no_data_note(ax, "no model fit yet")
+        ax.set_title(label)
+        samples = np.asarray(samples_xy_m, dtype=np.float64).reshape(-1, 2)
+        ax.scatter(samples[:, 0], samples[:, 1], s=14, c="white", edgecolors="black", linewidths=0.6,
+                   label="measurements", zorder=5)  # fmt: skip
+        ax.scatter([rover_xy_m[0]], [rover_xy_m[1]], marker="^", s=90, c="tab:red", edgecolors="black",
+                   label="rover", zorder=7)  # fmt: skip
+        suggestions = np.asarray(suggestions_xy_m, dtype=np.float64).reshape(-1, 2)
+        if len(suggestions):
+            ax.plot(
+                np.r_[rover_xy_m[0], suggestions[:, 0]], np.r_[rover_xy_m[1], suggestions[:, 1]],
+                color="tab:orange", linewidth=1.2, zorder=6,
+            )  # fmt: skip
+            ax.scatter(suggestions[:, 0], suggestions[:, 1], marker="*", s=160, c="tab:orange",
+                       edgecolors="black", label="suggestions", zorder=8)  # fmt: skip
+            for order, (x, y) in enumerate(suggestions, start=1):
+                ax.annotate(str(order), (x, y), xytext=(5, 5), textcoords="offset points", fontsize=9,
+                            fontweight="bold", zorder=9)  # fmt: skip
+        _label_map_axes(ax, left=ax is axes[0])
+        ax.set_xlabel("x (m, the DEM's CRS)")
+        if ax is axes[0]:
+            ax.set_ylabel("y (m, the DEM's CRS)")
+        ax.set_xlim(extent[:2])
+        ax.set_ylim(extent[2:])
+    handles, labels = axes[0].get_legend_handles_labels()
+    _legend_below(figure, handles, ncol=len(handles))
+    _suptitle(figure, title)
     return save_figure(figure, path, dpi)

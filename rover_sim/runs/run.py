@@ -536,6 +536,7 @@ class Run:
                 recovery_s=float(config.stuck_cost_s),
                 tip_over_ends_run=config.tip_over_ends_run,
                 view=self.map_view,
+                start_xy_m=setup.start_xy_m,
             )
         except BaseException:
             self.close()
@@ -600,6 +601,8 @@ class RunSetup:
             elsewhere, an environment's agent; `start_run` only).
         strategy_options: what to record as the options of what chooses the waypoints
             (default: the configured strategy's; `start_run` only).
+        start_xy_m: (2,) where the rover starts, metres in the terrain's frame (default:
+            the cell the seed draws; ``rover-sim suggest`` starts at the first measurement).
     """
 
     overwrite: bool = False
@@ -609,6 +612,7 @@ class RunSetup:
     fitter: Fitter | None = None
     with_strategy: bool = True
     strategy_options: dict[str, Any] | None = None
+    start_xy_m: np.ndarray | None = None
 
 
 def start_run(config: RunConfig, out: Path | None, **setup: Any) -> Run:
