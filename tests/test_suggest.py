@@ -381,6 +381,26 @@ def test_strict_makes_a_rejected_row_an_error(field, tmp_path, capsys):
     assert "row 4" in message and "'nan', not a finite number" in message
 
 
+def test_a_distance_budget_spent_by_the_measurements_is_an_error(field, tmp_path, capsys):
+    message = _bad(field, tmp_path, capsys, _good_rows(field), "56600.0,56600.0", "--budget-distance", "300")
+    assert "the distance budget is spent before row" in message and "--budget-distance 300 m" in message
+
+
+def test_suggestions_stop_where_the_distance_budget_ends(field, tmp_path):
+    samples = field["runs"]["active-nn"]["samples"][:12]
+    driven = sum(math.dist(a["xy"], b["xy"]) for a, b in zip(samples, samples[1:], strict=False))
+    csv = _samples_csv(tmp_path / "m.csv", samples)
+    out = tmp_path / "out"
+    budget = f"{driven + 1.5 * SPACING_M!r}"  # room for one more leg of one cell, not two
+    assert _run("--dem", str(field["dem"]), *LATTICE, "--strategy", "active", "--horizon", "nn", "--seed", "5",
+                "--measurements", str(csv), "--at", _at(samples[-1]["xy"]), "--next", "3", "--samples", "30",
+                "--budget-distance", budget, "--out", str(out)) == 0  # fmt: skip
+    document = json.loads((out / "suggest.json").read_text())
+    # The second leg is longer than what is left: a run would stop short there and end.
+    assert [s["within_budget"] for s in document["suggestions"]] == [True, False]
+    assert document["stopped"] == "the mission ends after 2 suggestions: its distance budget is spent"
+
+
 def test_an_existing_folder_is_not_overwritten_without_asking(field, tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()

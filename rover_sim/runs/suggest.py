@@ -344,6 +344,9 @@ class Suggestion:
             pseudo-measurements: a model that cannot condition), or "no model" (seeding).
         rejected_waypoint: the strategy's raw proposal when it was unusable and replaced
             by the nearest unsampled cell, else None.
+        within_budget: whether the leg there fits in the distance budget left (None
+            without one); a run sent beyond it stops where the budget runs out and
+            measures there, which ends it.
     """
 
     order: int
@@ -354,6 +357,7 @@ class Suggestion:
     variance: float | None
     chosen_from: str
     rejected_waypoint: str | None
+    within_budget: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -480,10 +484,12 @@ def suggest(
     for order in range(1, next_n + 1):
         observation = episode.observation
         if observation is None:
-            ended = {"samples": f"its {samples} samples (--samples)"}.get(
-                episode.ended_by, f"the {episode.ended_by} budget"
+            ended = (
+                f"its {samples} samples (--samples) are taken"
+                if episode.ended_by == "samples"
+                else f"its {episode.ended_by} budget is spent"
             )
-            stopped = f"the mission ends after {order - 1} suggestions: {ended} are reached"
+            stopped = f"the mission ends after {order - 1} suggestions: {ended}"
             break
         if order > 1 and observation.mean is None:
             stopped = (
@@ -495,6 +501,8 @@ def suggest(
         cell = episode.grid.nearest(waypoint)
         xy = episode.grid.xy_m[cell]
         predicted = observation.mean is not None and observation.variance is not None
+        left_m = observation.budget_left.distance_m
+        leg_m = float(np.hypot(*(xy - observation.position_xy_m)))
         suggestions.append(
             Suggestion(
                 order=order,
@@ -505,6 +513,7 @@ def suggest(
                 variance=float(observation.variance[cell]) if predicted else None,
                 chosen_from="no model" if not predicted else ("fit" if order == 1 else chosen[-1]),
                 rejected_waypoint=rejection,
+                within_budget=None if left_m is None else bool(leg_m <= left_m + 1e-9),
             )
         )
         if order < next_n and predicted:
@@ -590,6 +599,8 @@ def geojson_document(result: SuggestResult) -> dict[str, Any]:
             "variance": item.variance,
             "chosen_from": item.chosen_from,
         }
+        if item.within_budget is not None:
+            properties["within_budget"] = item.within_budget
         geographic = _lon_lat(terrain, item.xy_map_m)
         if geographic is not None:
             properties["lon_deg"], properties["lat_deg"] = geographic
@@ -662,6 +673,7 @@ def suggest_document(result: SuggestResult, *, dem: str, version: str) -> dict[s
                 "variance": s.variance,
                 "chosen_from": s.chosen_from,
                 "rejected_waypoint": s.rejected_waypoint,
+                "within_budget": s.within_budget,
             }
             for s in result.suggestions
         ],
