@@ -527,7 +527,7 @@ def _add_suggest(commands: Any) -> None:
 
 
 def _suggest(args: argparse.Namespace) -> int:
-    from rover_sim.runs.run import _version, load_terrain
+    from rover_sim.runs.run import load_terrain
     from rover_sim.runs.suggest import (
         parse_position,
         prepare_suggest_dir,
@@ -554,9 +554,7 @@ def _suggest(args: argparse.Namespace) -> int:
         )
     at = parse_position(args.at, table.coordinates, terrain)
     result = suggest(config, table, at, terrain=terrain, next_n=args.next)
-    written = write_suggestions(
-        result, out, dem=str(config.dem), version=_version(), overwrite=args.overwrite
-    )
+    written = write_suggestions(result, out, overwrite=args.overwrite)
     if table.rejected:
         print(
             f"rover-sim: warning: {len(table.rejected)} of {len(table.rejected) + len(table.accepted)} rows rejected "

@@ -14,6 +14,7 @@ import json
 import math
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
 import rasterio
@@ -94,6 +95,17 @@ def _suggested(field, name: str, samples, at, tmp_path: Path, *, next_n: int = 1
     assert not table.rejected
     config = _config(field["dem"], horizon, seed)
     return suggest(config, table, tuple(_map(at)), terrain=terrain, next_n=next_n)
+
+
+SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "docs" / "suggest.schema.json").read_text())
+
+
+def _summary(out: Path) -> dict:
+    """``suggest.json`` of ``out``, validated against its schema by an independent validator."""
+    jsonschema.Draft202012Validator.check_schema(SCHEMA)
+    document = json.loads((out / "suggest.json").read_text())
+    jsonschema.Draft202012Validator(SCHEMA).validate(document)
+    return document
 
 
 def _run(*arguments: str) -> int:
@@ -191,7 +203,7 @@ def test_a_model_that_cannot_condition_is_fitted_again_and_says_so(field, tmp_pa
     out = tmp_path / "out"
     assert _cli(field, csv, _at(samples[-1]["xy"]), out, "--next", "3",
                 "--model", "rover_sim.testing:NearestSampleModel") == 0  # fmt: skip
-    chosen = [s["chosen_from"] for s in json.loads((out / "suggest.json").read_text())["suggestions"]]
+    chosen = [s["chosen_from"] for s in _summary(out)["suggestions"]]
     assert chosen == ["fit", "refit", "refit"]
 
 
@@ -217,7 +229,7 @@ def _identity_m(source: CRS, target: CRS, xy: np.ndarray) -> float:
 
 def test_gdal_reads_the_mean_and_variance_in_the_dems_crs_on_the_lattice(field, written):
     prediction = np.load(written / "prediction.npz")
-    document = json.loads((written / "suggest.json").read_text())
+    document = _summary(written)
     with rasterio.open(field["dem"]) as dem:
         dem_crs = dem.crs
     cells = prediction["grid_cells"]
@@ -245,7 +257,7 @@ def test_gdal_reads_the_mean_and_variance_in_the_dems_crs_on_the_lattice(field, 
 
 def test_the_geojson_points_are_lattice_cells_in_the_dems_crs(field, written):
     document = json.loads((written / "suggestions.geojson").read_text())
-    summary = json.loads((written / "suggest.json").read_text())
+    summary = _summary(written)
     assert document["type"] == "FeatureCollection"
     crs = CRS.from_user_input(document["crs"]["properties"]["name"])
     points = np.array([f["geometry"]["coordinates"] for f in document["features"]])
@@ -276,8 +288,8 @@ def test_lon_lat_measurements_give_the_same_suggestions(field, written, tmp_path
     )
     out = tmp_path / "out"
     assert _cli(field, csv, f"{lon[-1]!r},{lat[-1]!r}", out, "--next", "2") == 0
-    by_lon_lat = json.loads((out / "suggest.json").read_text())
-    by_xy = json.loads((written / "suggest.json").read_text())
+    by_lon_lat = _summary(out)
+    by_xy = _summary(written)
     assert by_lon_lat["inputs"]["coordinates"] == "lon_lat"
     np.testing.assert_allclose(
         [m["xy_map_m"] for m in by_lon_lat["accepted"]], xy, rtol=0, atol=1e-6
@@ -292,7 +304,7 @@ def test_the_same_inputs_give_the_same_files(field, written, tmp_path):
     assert _cli(field, csv, _at(samples[-1]["xy"]), out, "--next", "2") == 0
     for name in ("suggestions.geojson", "mean.tif", "variance.tif"):
         assert (out / name).read_bytes() == (written / name).read_bytes(), name
-    first, second = (json.loads((d / "suggest.json").read_text()) for d in (written, out))
+    first, second = (_summary(d) for d in (written, out))
     first["inputs"].pop("measurements"), second["inputs"].pop("measurements")
     assert first == second
 
@@ -395,7 +407,7 @@ def test_suggestions_stop_where_the_distance_budget_ends(field, tmp_path):
     assert _run("--dem", str(field["dem"]), *LATTICE, "--strategy", "active", "--horizon", "nn", "--seed", "5",
                 "--measurements", str(csv), "--at", _at(samples[-1]["xy"]), "--next", "3", "--samples", "30",
                 "--budget-distance", budget, "--out", str(out)) == 0  # fmt: skip
-    document = json.loads((out / "suggest.json").read_text())
+    document = _summary(out)
     # The second leg is longer than what is left: a run would stop short there and end.
     assert [s["within_budget"] for s in document["suggestions"]] == [True, False]
     assert document["stopped"] == "the mission ends after 2 suggestions: its distance budget is spent"
@@ -428,7 +440,7 @@ def test_bad_rows_are_rejected_with_their_reasons_and_change_nothing_else(field,
     at = _at(samples[-1]["xy"])
     assert _cli(field, csv, at, out, "--next", "2") == 0
     assert "6 of 18 rows rejected" in capsys.readouterr().err
-    document = json.loads((out / "suggest.json").read_text())
+    document = _summary(out)
     reasons = {r["row"]: r["reason"] for r in document["rejected"]}
     assert sorted(reasons) == [7, 8, 9, 10, 11, 12]
     assert "value is 'nan'" in reasons[7] and "value is 'inf'" in reasons[8]
@@ -437,7 +449,7 @@ def test_bad_rows_are_rejected_with_their_reasons_and_change_nothing_else(field,
     assert "a copy" in reasons[11] and "row 2" in reasons[11]
     assert "has 2 fields, the header 3" in reasons[12]
     assert document["inputs"]["rows_accepted"] == 12
-    clean = json.loads((written / "suggest.json").read_text())
+    clean = _summary(written)
     assert document["suggestions"] == clean["suggestions"]
 
 
@@ -445,7 +457,7 @@ def test_no_measurements_yet_proposes_where_the_rover_stands_and_writes_no_raste
     csv = _csv(tmp_path / "none.csv", [])
     out = tmp_path / "out"
     assert _cli(field, csv, "56700.0,56500.0", out, "--next", "2") == 0
-    document = json.loads((out / "suggest.json").read_text())
+    document = _summary(out)
     assert [s["xy_map_m"] for s in document["suggestions"]] == [[56700.0, 56500.0]]
     assert "no model yet" in document["stopped"]
     assert not (out / "mean.tif").exists() and (out / "map.png").exists()

@@ -217,11 +217,12 @@ def read_measurements(path: str | Path, terrain: Terrain) -> MeasurementTable:
         raise UserError(f"{path}: the file is empty; expected a header line x,y,value or lon,lat,value")
     kind, index, ignored = _header(names, path)
     if kind == "lon_lat":
+        from terrains.base import TerrainError
         from terrains.geotiff import map_m_from_lon_lat
 
         try:
             map_m_from_lon_lat(terrain.projection, np.zeros(1), np.zeros(1))
-        except Exception as error:  # TerrainError: the DEM's CRS cannot take lon/lat
+        except TerrainError as error:  # the DEM's CRS cannot take lon/lat
             raise UserError(f"{path} gives lon,lat: {error}") from None
     columns = (names[index["first"]].strip(), names[index["second"]].strip(), names[index["value"]].strip())
     accepted: list[Measurement] = []
@@ -621,7 +622,7 @@ def geojson_document(result: SuggestResult) -> dict[str, Any]:
     return document
 
 
-def suggest_document(result: SuggestResult, *, dem: str, version: str) -> dict[str, Any]:
+def suggest_document(result: SuggestResult, *, version: str) -> dict[str, Any]:
     """``suggest.json``: the inputs, the rejections, the model and the proposals."""
     terrain, table, config = result.terrain, result.table, result.config
     projection = terrain.projection
@@ -634,7 +635,7 @@ def suggest_document(result: SuggestResult, *, dem: str, version: str) -> dict[s
             "ignored_columns": list(table.ignored_columns),
             "rows_accepted": len(table.accepted),
             "rows_rejected": len(table.rejected),
-            "dem": dem,
+            "dem": str(config.dem),
             "crs": None if projection is None else projection.as_dict(),
             "at_map_m": list(result.at_map_m),
             "lattice": {
@@ -698,13 +699,12 @@ def prepare_suggest_dir(out: Path, *, overwrite: bool, check_only: bool = False)
         raise UserError(f"cannot write to output folder {str(out)!r}: {error.strerror or error}") from error
 
 
-def write_suggestions(
-    result: SuggestResult, out: Path, *, dem: str, version: str, overwrite: bool
-) -> list[Path]:
+def write_suggestions(result: SuggestResult, out: Path, *, overwrite: bool) -> list[Path]:
     """Write ``result`` into ``out`` (`SUGGEST_FILES`; the GeoTIFFs only after a fit), each
     file atomically; returns the paths written."""
     from rover_sim.files import write_json_atomic, write_npz_atomic
     from rover_sim.records.figures import suggestion_map
+    from rover_sim.runs.run import _version
     from terrains.geotiff import write_geotiff
 
     prepare_suggest_dir(out, overwrite=overwrite)
@@ -744,6 +744,6 @@ def write_suggestions(
         f"after {len(result.table.accepted)} measurements",
     )
     written.append(out / "map.png")
-    write_json_atomic(out / "suggest.json", suggest_document(result, dem=dem, version=version))
+    write_json_atomic(out / "suggest.json", suggest_document(result, version=_version()))
     written.append(out / "suggest.json")
     return written
