@@ -490,7 +490,8 @@ def suggest(
                 if episode.ended_by == "samples"
                 else f"its {episode.ended_by} budget is spent"
             )
-            stopped = f"the mission ends after {order - 1} suggestions: {ended}"
+            made = f"{order - 1} suggestion{'' if order == 2 else 's'}"
+            stopped = f"the mission ends after {made}: {ended}"
             break
         if order > 1 and observation.mean is None:
             stopped = (
