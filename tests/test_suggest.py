@@ -50,9 +50,10 @@ def _dem(path: Path, projection: Projection | None = MOON_SOUTH_POLAR_STEREOGRAP
 
 
 def _config(dem: Path, horizon: str, seed: int, **more) -> RunConfig:  # type: ignore[no-untyped-def]
+    options = {"samples": SAMPLES, **more}
     return RunConfig(
         dem=str(dem), swath_m=800.0, spacing_m=100.0, mode="grid", strategy="active", horizon=horizon,
-        seed=seed, samples=SAMPLES, render=False, **more,
+        seed=seed, render=False, **options,
     )  # fmt: skip
 
 
@@ -135,6 +136,21 @@ def test_feeding_a_runs_samples_one_by_one_gives_its_next_waypoints(field, name,
         assert (result.mean is not None) == (k + 1 >= 10), "the model fits from the seed samples on"
         # The strategy was asked before every measurement, as in the run.
         assert [tuple(p) for p in result.replayed] == [tuple(_map(s["planned_xy"])) for s in samples[: k + 1]]
+
+
+@pytest.mark.parametrize("name", sorted(RUNS))
+def test_after_all_of_a_runs_samples_the_model_is_the_runs_to_the_bit(field, name, tmp_path):
+    """The fits are the run's own, not merely close enough to pick the same cells: after
+    all its samples the prediction is the run's final one (prediction.npz) bit for bit."""
+    horizon, seed = RUNS[name]
+    samples = field["runs"][name]["samples"]
+    terrain = field["terrain"]
+    table = read_measurements(_samples_csv(tmp_path / "m.csv", samples), terrain)
+    config = _config(field["dem"], horizon, seed, samples=SAMPLES + 1)  # room for one suggestion
+    result = suggest(config, table, tuple(_map(samples[-1]["xy"])), terrain=terrain)
+    recorded = np.load(field["folder"] / name / "prediction.npz")
+    np.testing.assert_array_equal(result.mean, recorded["mean"])
+    np.testing.assert_array_equal(result.variance, recorded["variance"])
 
 
 def test_the_reproduction_fails_when_the_feature_is_broken(field, tmp_path):

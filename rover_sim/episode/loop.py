@@ -285,7 +285,9 @@ class Episode:
     Construction places the rover at the seed's start cell and calls the callbacks'
     ``on_start``. Then, while `observation` is not None, `step` takes the next waypoint
     (what a strategy's ``propose`` returns), moves, measures, fits and books it; after the
-    last, `finish` computes the summary and calls ``on_end``.
+    last, `finish` computes the summary and calls ``on_end``. A measurement taken outside
+    the episode (a rover in the field, a recorded run's) is booked with `record` instead of
+    `step`, and a drive without measuring with `relocate` (``rover-sim suggest``).
 
     Args:
         terrain: the world.
