@@ -36,8 +36,18 @@ SAMPLES = 14
 #: The Moon's CRS as PROJ names it, and its geographic base (planetocentric lon/lat).
 MOON_CRS = "IAU_2015:30135"
 MOON_LON_LAT = "IAU_2015:30100"
-#: The recorded runs: (name, strategy options, seed).
-RUNS = {"active-global": ("global", 3), "active-nn": ("nn", 5)}
+#: The recorded runs: name -> (horizon, seed, run options). The BNN (few iterations, to be
+#: quick) continues from its previous weights at every fit, so only the same sequence of
+#: fits gives its predictions.
+RUNS: dict[str, tuple[str, int, dict]] = {
+    "active-global": ("global", 3, {}),
+    "active-nn": ("nn", 5, {}),
+    "bnn-active-local": (
+        "local",
+        2,
+        {"model": "bnn", "model_options": {"iterations": 200, "mc_samples": 50}},
+    ),
+}
 
 
 def _dem(path: Path, projection: Projection | None = MOON_SOUTH_POLAR_STEREOGRAPHIC) -> Path:
@@ -63,8 +73,8 @@ def field(tmp_path_factory):  # type: ignore[no-untyped-def]
     folder = tmp_path_factory.mktemp("suggest")
     dem = _dem(folder / "dem.tif")
     runs = {}
-    for name, (horizon, seed) in RUNS.items():
-        runs[name] = execute(_config(dem, horizon, seed), folder / name, record=False)
+    for name, (horizon, seed, options) in RUNS.items():
+        runs[name] = execute(_config(dem, horizon, seed, **options), folder / name, record=False)
     return {"folder": folder, "dem": dem, "runs": runs, "terrain": load_terrain(_config(dem, "nn", 0))}
 
 
@@ -90,11 +100,11 @@ def _samples_csv(path: Path, samples) -> Path:  # type: ignore[no-untyped-def]
 
 
 def _suggested(field, name: str, samples, at, tmp_path: Path, *, next_n: int = 1):  # type: ignore[no-untyped-def]
-    horizon, seed = RUNS[name]
+    horizon, seed, options = RUNS[name]
     terrain = field["terrain"]
     table = read_measurements(_samples_csv(tmp_path / "m.csv", samples), terrain)
     assert not table.rejected
-    config = _config(field["dem"], horizon, seed)
+    config = _config(field["dem"], horizon, seed, **options)
     return suggest(config, table, tuple(_map(at)), terrain=terrain, next_n=next_n)
 
 
@@ -142,11 +152,11 @@ def test_feeding_a_runs_samples_one_by_one_gives_its_next_waypoints(field, name,
 def test_after_all_of_a_runs_samples_the_model_is_the_runs_to_the_bit(field, name, tmp_path):
     """The fits are the run's own, not merely close enough to pick the same cells: after
     all its samples the prediction is the run's final one (prediction.npz) bit for bit."""
-    horizon, seed = RUNS[name]
+    horizon, seed, options = RUNS[name]
     samples = field["runs"][name]["samples"]
     terrain = field["terrain"]
     table = read_measurements(_samples_csv(tmp_path / "m.csv", samples), terrain)
-    config = _config(field["dem"], horizon, seed, samples=SAMPLES + 1)  # room for one suggestion
+    config = _config(field["dem"], horizon, seed, samples=SAMPLES + 1, **options)  # room for one suggestion
     result = suggest(config, table, tuple(_map(samples[-1]["xy"])), terrain=terrain)
     recorded = np.load(field["folder"] / name / "prediction.npz")
     np.testing.assert_array_equal(result.mean, recorded["mean"])
@@ -211,6 +221,15 @@ def test_gp_conditioning_is_the_exact_posterior_and_keeps_the_mean():
     np.testing.assert_allclose(new_variance, expected, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(new_mean, mean, rtol=0, atol=1e-10)
     assert np.all(new_variance <= variance + 1e-15)
+
+
+def test_the_bnn_plans_ahead_by_refitting_with_its_mean_as_the_pending_value(field, tmp_path):
+    samples = field["runs"]["bnn-active-local"]["samples"][:12]
+    result = _suggested(field, "bnn-active-local", samples, samples[-1]["xy"], tmp_path, next_n=2)
+    assert [s.chosen_from for s in result.suggestions] == ["fit", "refit"]
+    assert result.suggestions[0].xy_map_m == tuple(
+        _map(field["runs"]["bnn-active-local"]["samples"][12]["xy"])
+    )
 
 
 def test_a_model_that_cannot_condition_is_fitted_again_and_says_so(field, tmp_path):
