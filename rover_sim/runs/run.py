@@ -560,6 +560,7 @@ class Run:
                 recovery_s=float(config.stuck_cost_s),
                 tip_over_ends_run=config.tip_over_ends_run,
                 view=self.map_view,
+                start_xy_m=setup.start_xy_m,
             )
         except BaseException:
             self.close()
@@ -655,6 +656,8 @@ class RunSetup:
             (default: the configured strategy's; `start_run` only).
         live: a live server (`rover_sim.records.live.LiveServer`) the caller keeps across
             runs, instead of one started for ``config.live`` (an environment's episodes).
+        start_xy_m: (2,) where the rover starts, metres in the terrain's frame (default:
+            the cell the seed draws; ``rover-sim suggest`` starts at the first measurement).
     """
 
     overwrite: bool = False
@@ -665,6 +668,7 @@ class RunSetup:
     with_strategy: bool = True
     strategy_options: dict[str, Any] | None = None
     live: Any = None
+    start_xy_m: np.ndarray | None = None
 
 
 def start_run(config: RunConfig, out: Path | None, **setup: Any) -> Run:
