@@ -20,7 +20,8 @@ import pytest
 from rover_sim.errors import UserError
 from rover_sim.records.film import RunFilm
 from rover_sim.records.layout import foxglove_layout
-from rover_sim.records.live import LiveAddress, LiveServer, read_log, replay
+from rover_sim.records.live import LiveAddress, LiveServer, replay
+from rover_sim.records.report import read_log
 from rover_sim.records.schemas import (
     CAMERA_TOPIC_PREFIX,
     METRICS_TOPIC,

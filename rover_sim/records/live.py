@@ -25,20 +25,14 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from rover_sim.errors import UserError
 
-__all__ = [
-    "DEFAULT_HOST",
-    "LiveAddress",
-    "LiveServer",
-    "LogChannel",
-    "LogMessage",
-    "RecordedLog",
-    "read_log",
-    "replay",
-]
+if TYPE_CHECKING:
+    from rover_sim.records.report import LogMessage
+
+__all__ = ["DEFAULT_HOST", "LiveAddress", "LiveServer", "replay"]
 
 #: Nothing listens beyond this machine unless the address names another interface.
 DEFAULT_HOST = "127.0.0.1"
@@ -189,72 +183,6 @@ class LiveServer:
 # -- replay ----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class LogChannel:
-    """A log's channel, as a server advertises it: topic and schema (JSON messages)."""
-
-    topic: str
-    schema_name: str
-    schema_encoding: str
-    schema: bytes
-
-
-@dataclass(frozen=True)
-class LogMessage:
-    """One message of a log: its topic, log time and JSON bytes."""
-
-    topic: str
-    log_time_ns: int
-    data: bytes
-
-
-@dataclass(frozen=True)
-class RecordedLog:
-    """What a ``run.mcap`` holds for a replay: every channel (with messages or not), the
-    messages in log-time order, and the read error that ended a file cut short (None for
-    a whole one)."""
-
-    channels: tuple[LogChannel, ...]
-    messages: tuple[LogMessage, ...]
-    error: str | None
-
-
-def read_log(path: Path) -> RecordedLog:
-    """Read a ``run.mcap``, finished or cut short, record by record.
-
-    A file cut off mid-chunk gives every channel and message of the chunks before the cut
-    (the recorder closes a chunk after every sample), and the error where it stopped.
-    """
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
-    from rover_sim.records.report import READ_ERRORS
-
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, LogChannel] = {}
-    messages: list[LogMessage] = []
-    error: str | None = None
-    with open(path, "rb") as stream:
-        try:
-            for record in StreamReader(stream).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel) and record.id not in channels:
-                    schema = schemas.get(record.schema_id)
-                    channels[record.id] = LogChannel(
-                        record.topic, schema.name if schema else "", schema.encoding if schema else "",
-                        schema.data if schema else b"",
-                    )  # fmt: skip
-                elif isinstance(record, Message) and record.channel_id in channels:
-                    messages.append(
-                        LogMessage(channels[record.channel_id].topic, record.log_time, record.data)
-                    )
-        except READ_ERRORS as exc:
-            error = f"{type(exc).__name__}: {exc}"
-    messages.sort(key=lambda m: m.log_time_ns)  # stable: each topic keeps its own order
-    return RecordedLog(tuple(channels.values()), tuple(messages), error)
-
-
 def _paced(
     messages: tuple[LogMessage, ...], speed: float, clock: Callable[[], float], sleep: Callable[[float], None]
 ) -> Iterator[LogMessage]:
@@ -306,11 +234,14 @@ def replay(
         raise UserError(
             f"{source}: no run log here (expected a run folder holding run.mcap, or a .mcap file)"
         )
+    from rover_sim.records.report import read_log
+
     try:
         log = read_log(path)
     except OSError as exc:
         raise UserError(f"{path}: cannot read it: {exc.strerror or exc}") from None
-    messages, error = log.messages, log.error
+    # Log-time order across topics (the sort is stable: each topic keeps its own order).
+    messages, error = tuple(sorted(log.messages, key=lambda m: m.log_time_ns)), log.error
     if not messages:
         raise UserError(f"{path}: holds no messages to replay" + (f" ({error})" if error else ""))
     out = sys.stderr if out is None else out

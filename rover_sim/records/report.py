@@ -12,7 +12,7 @@ from __future__ import annotations
 import base64
 import json
 import struct
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,6 +50,10 @@ __all__ = [
     "RunLog",
     "decode_grid",
     "metrics_from_log",
+    "LogChannel",
+    "LogMessage",
+    "RecordedLog",
+    "read_log",
     "read_messages",
     "read_metadata",
     "read_run",
@@ -162,15 +166,75 @@ def _stream(path: Path, items: Callable[[NonSeekingReader], Iterable[Any]]) -> t
     return found, None
 
 
-def _messages(reader: NonSeekingReader) -> Iterator[tuple[str, int, bytes]]:
-    # File order: log-time order would need the whole file in memory first.
-    for _, channel, message in reader.iter_messages(log_time_order=False):
-        yield channel.topic, message.log_time, message.data
+@dataclass(frozen=True)
+class LogChannel:
+    """A log's channel: its topic and its message schema (name, encoding, definition)."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    schema: bytes
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One message of a log: its topic, log time in ns and JSON bytes."""
+
+    topic: str
+    log_time_ns: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class RecordedLog:
+    """Every channel of a log (with messages or not) and its messages in file order (log
+    time never decreases on a topic), up to where a cut-off file stops, and the reader's
+    error there (None for a whole file)."""
+
+    channels: tuple[LogChannel, ...]
+    messages: tuple[LogMessage, ...]
+    error: str | None
+
+
+def read_log(path: str | Path) -> RecordedLog:
+    """Read a run's log record by record, finished or cut short, without raising on a
+    cut-off file: a chunk's messages are only taken once the whole chunk has been read, so
+    a file cut mid-chunk gives everything before that chunk (the recorder closes one after
+    every sample).
+
+    Raises:
+        OSError: the file cannot be opened.
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, LogChannel] = {}
+    messages: list[LogMessage] = []
+    error: str | None = None
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel) and record.id not in channels:
+                    schema = schemas.get(record.schema_id)
+                    channels[record.id] = LogChannel(
+                        record.topic, schema.name if schema else "", schema.encoding if schema else "",
+                        schema.data if schema else b"",
+                    )  # fmt: skip
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    messages.append(
+                        LogMessage(channels[record.channel_id].topic, record.log_time, record.data)
+                    )
+        except READ_ERRORS as exc:
+            error = f"{type(exc).__name__}: {exc}"
+    return RecordedLog(tuple(channels.values()), tuple(messages), error)
 
 
 def read_messages(path: str | Path) -> tuple[list[tuple[str, int, bytes]], str | None]:
     """Every message of a run's log as (topic, log time in ns, JSON bytes), in file order (log
-    time never decreases on a topic), up to where a cut-off file stops.
+    time never decreases on a topic), up to where a cut-off file stops (`read_log`).
 
     Returns:
         the messages, and why reading stopped early (the reader's error), or None.
@@ -178,7 +242,8 @@ def read_messages(path: str | Path) -> tuple[list[tuple[str, int, bytes]], str |
     Raises:
         OSError: the file cannot be opened.
     """
-    return _stream(Path(path), _messages)
+    log = read_log(path)
+    return [(m.topic, m.log_time_ns, m.data) for m in log.messages], log.error
 
 
 def read_metadata(path: str | Path) -> tuple[dict[str, dict[str, str]], str | None]:
