@@ -238,6 +238,30 @@ def test_poses_and_transforms_are_the_logs(runs, mode):
 
 
 @pytest.mark.parametrize("mode", ["grid", "physics"])
+def test_rosbags_own_reader_reads_every_message_with_the_counts_and_poses(runs, mode):
+    """The reader ROS users script with (rosbags' AnyReader, which reads the bag folder
+    through metadata.yaml) deserialises every message; its counts per topic are the
+    MCAP file's and its poses the log's to 1e-9."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    found = bag(runs[mode])
+    counts: Counter = Counter()
+    poses = []
+    with AnyReader([runs[mode] / "ros2"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for connection, _, raw in reader.messages():
+            message = reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] += 1
+            if connection.topic == "/rover/pose":
+                poses.append(message.pose.position)
+    assert counts == Counter({topic: len(items) for topic, items in found.items()})
+    logged = [m["pose"]["position"] for _, m in log_messages(runs[mode])["/rover/pose"]]
+    assert len(poses) == len(logged)
+    for got, want in zip(poses, logged, strict=True):
+        assert max(abs(got.x - want["x"]), abs(got.y - want["y"]), abs(got.z - want["z"])) <= 1e-9
+
+
+@pytest.mark.parametrize("mode", ["grid", "physics"])
 def test_the_path_is_the_driven_track_so_far(runs, mode):
     log, found = log_messages(runs[mode]), bag(runs[mode])
     poses = {t: m["pose"]["position"] for t, m in log["/rover/pose"]}
