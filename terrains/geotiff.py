@@ -34,7 +34,6 @@ import dataclasses
 import logging
 import math
 import os
-import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +51,17 @@ from terrains.base import (
     positive_number,
     swath_centre_m,
     terrain_from_rasters,
+)
+from terrains.rasters import (
+    RasterInfo,
+    body_of_crs,
+    check_size,
+    map_xy_m_of_lon_lat,
+    open_raster,
+    pixel_window,
+    projection_of_crs,
+    raster_info,
+    read_window,
 )
 
 __all__ = [
@@ -189,6 +199,7 @@ ORIGINAL_SCIENCE_NODATA = -9999.0
 DEFAULT_MIN_SPACING_M = 250.0  # without a science raster: at least this ...
 DEFAULT_SPACING_DEM_PIXELS = 10  # ... or this many DEM pixels, whichever is larger
 DEFAULT_MAX_SWATH_M = 6000.0  # the paper's largest swath
+DEFAULT_BODY = "moon"  # a DEM whose CRS names no body: the one this simulator is built for
 
 
 # ---------------------------------------------------------------------------------------
@@ -593,66 +604,71 @@ def read_geotiff(
             other than metres; a non-numeric type; a raster under 2x2 or holding only
             nodata. The message names the file.
     """
-    return _read(path, scale=scale, offset=offset, nodata=nodata, band=band)[0]
+    return _read(path, scale=scale, offset=offset, nodata=nodata, band=band).raster
 
 
 def read_projection(path: str | os.PathLike[str]) -> Projection | None:
-    """The map projection a GeoTIFF's GeoKeys state, without reading its pixels.
+    """The map projection a raster states, without reading its pixels: a GeoTIFF's
+    GeoKeys (`_geo_keys_of`), or GDAL's CRS for the other formats
+    (`terrains.rasters.projection_of_crs`).
 
     Returns:
-        The projection; None when the file has no GeoKeyDirectoryTag. A file whose keys
-        say "projected" but name no projection gives kind ``"unknown"``. A known
-        definition (`KNOWN_PROJECTIONS`) gets its ``authority_code``.
+        The projection; None when the file states none. A GeoTIFF whose keys say
+        "projected" but name no projection gives kind ``"unknown"``. A known definition
+        (`KNOWN_PROJECTIONS`) gets its ``authority_code``.
     Raises:
-        TerrainError: as `read_geotiff` for the file and its GeoKeys.
+        TerrainError: as `read_geotiff` for the file and its CRS.
     """
     path = _existing_file(path)
-    with _opened(path) as tif:
-        tags = {tag.code: tag.value for tag in _image_pages(tif, path)[0].tags}
-    return _projection(_geo_keys(tags, path), path)
+    with open_raster(path) as dataset:
+        return _file_projection(dataset, path)
 
 
 def _existing_file(path: str | os.PathLike[str]) -> Path:
     path = Path(path)
     if not path.exists():
-        raise TerrainError(f"GeoTIFF {path} does not exist")
+        raise TerrainError(f"raster {path} does not exist")
     if not path.is_file():
-        raise TerrainError(f"GeoTIFF {path} is not a file")
+        raise TerrainError(f"raster {path} is not a file")
     return path
 
 
-@contextlib.contextmanager
-def _opened(path: Path):  # type: ignore[no-untyped-def]
-    """The open TIFF; whatever goes wrong reading it (other than a TerrainError) is a
-    TerrainError saying the file is not a readable TIFF."""
+def _geo_keys_of(path: Path) -> dict[int, GeoKeyValue | tuple[GeoKeyValue, ...]]:
+    """A GeoTIFF's GeoKeys, from its first image's tags (no pixel is decoded).
+
+    Why this stays hand-written while GDAL reads everything else: the `Projection` a
+    terrain records (metrics.json's ``projection``) is the file's own statement, key for
+    key, as `write_geotiff` wrote it; GDAL's CRS model fills in what a file leaves out
+    (a scale factor, a standard parallel) and accepts, with a warning, key directories
+    that are truncated or in units this simulator must refuse.
+    """
     try:
         with _quiet_tifffile_nodata_warning(), tifffile.TiffFile(path) as tif:
-            yield tif
-    except TerrainError:
-        raise
+            tags = {tag.code: tag.value for tag in tif.pages.first.tags}
     except Exception as error:  # noqa: BLE001 - tifffile reports corrupt files in many ways
         message = f"{path} is not a readable TIFF file ({type(error).__name__}: {error})"
-        raise TerrainError(message.replace("\n", " ")) from None
+        raise TerrainError(" ".join(message.split())) from None
+    return _geo_keys(tags, path)
 
 
-def _image_pages(tif: tifffile.TiffFile, path: Path) -> list[tifffile.TiffPage]:
-    """The file's image pages, reduced-resolution pages (overviews) skipped: they are no bands."""
-    pages = [page for page in tif.pages if not (int(getattr(page, "subfiletype", 0)) & 1)]
-    if not pages:
-        raise TerrainError(f"{path} contains no image")
-    return pages
+def _file_projection(dataset: object, path: Path) -> Projection | None:
+    """The projection of an open dataset (`terrains.rasters.open_raster`)."""
+    if dataset.driver in ("GTiff", "COG"):  # type: ignore[attr-defined]
+        return _projection(_geo_keys_of(path), path)
+    return projection_of_crs(dataset.crs, path)  # type: ignore[attr-defined]
 
 
-def _read(
-    path: str | os.PathLike[str],
-    *,
-    scale: float | None,
-    offset: float | None,
-    nodata: float | None,
-    band: int,
-) -> tuple[Raster, Projection | None]:
-    """`read_geotiff`'s raster and `read_projection`'s projection, from one reading."""
-    path = Path(path)
+@dataclasses.dataclass(frozen=True)
+class _Band:
+    """One band as `_read` gives it: the raster, its projection and the CRS's body."""
+
+    raster: Raster
+    projection: Projection | None
+    body: str | None
+    info: RasterInfo
+
+
+def _check_read_options(scale: object, offset: object, nodata: object, band: object) -> None:
     if isinstance(band, bool) or not isinstance(band, (int, np.integer)) or band < 0:
         raise TerrainError(f"band must be a non-negative integer, got {band!r}")
     for name, value in (("scale", scale), ("offset", offset), ("nodata", nodata)):
@@ -662,25 +678,54 @@ def _read(
         raise TerrainError(f"scale must be a finite, non-zero number, got {scale!r}")
     if offset is not None and not math.isfinite(offset):
         raise TerrainError(f"offset must be finite, got {offset!r}")
+
+
+def _read(
+    path: str | os.PathLike[str],
+    *,
+    scale: float | None,
+    offset: float | None,
+    nodata: float | None,
+    band: int,
+    bounds_m: tuple[float, float, float, float] | None = None,
+) -> _Band:
+    """`read_geotiff`'s raster, `read_projection`'s projection and the CRS's body from
+    one opening; with ``bounds_m`` (x_min, x_max, y_min, y_max), only the pixels around
+    them (`terrains.rasters.pixel_window`)."""
+    _check_read_options(scale, offset, nodata, band)
     path = _existing_file(path)
-    with _opened(path) as tif:
-        stored, tags = _read_band(tif, int(band), path)
-    # First, so that a raster in degrees is refused for that, whatever else is wrong.
-    geo_keys = _geo_keys(tags, path)
-    projection = _projection(geo_keys, path)
-
-    if stored.dtype.kind not in "iuf":
-        raise TerrainError(
-            f"{path} holds {stored.dtype} samples; only integer and float rasters are supported"
-        )
-    if stored.ndim != 2 or stored.shape[0] < 2 or stored.shape[1] < 2:
-        raise TerrainError(f"{path} is a {'x'.join(map(str, stored.shape))} raster; need at least 2x2")
-
-    file_scale, file_offset = _gdal_scale_offset(tags.get(GDAL_METADATA_TAG), int(band), path)
+    with open_raster(path) as dataset:
+        # First, so that a raster in degrees is refused for that, whatever else is wrong.
+        projection = _file_projection(dataset, path)
+        if bounds_m is None:  # a header may declare any size: refuse before anything else
+            check_size(path, dataset.height, dataset.width, str(dataset.dtypes[0]))
+        info = raster_info(dataset, path)
+        if info.dtype == "bool" or np.dtype(info.dtype).kind not in "iuf":
+            raise TerrainError(
+                f"{path} holds {info.dtype} samples; only integer and float rasters are supported"
+            )
+        if info.rows < 2 or info.cols < 2:
+            raise TerrainError(f"{path} is a {info.rows}x{info.cols} raster; need at least 2x2")
+        window = pixel_window(info, bounds_m)
+        row_off, col_off, rows, cols = window
+        if rows < 2 or cols < 2:
+            x_min, x_max, y_min, y_max = bounds_m  # type: ignore[misc]
+            raise TerrainError(
+                f"{path}: the swath x {x_min:.1f}..{x_max:.1f} m, y {y_min:.1f}..{y_max:.1f} m lies outside "
+                f"the map ({_extent_text(info)})"
+            )
+        stored = read_window(dataset, info, path, band=int(band), window=window)
+        file_scale = float(dataset.scales[int(band)]) if info.bands > band else 1.0
+        file_offset = float(dataset.offsets[int(band)]) if info.bands > band else 0.0
+        file_nodata = dataset.nodatavals[int(band)]
+        crs_wkt = info.crs_wkt
+    body = body_of_crs(crs_wkt)
+    if not (math.isfinite(file_scale) and file_scale != 0 and math.isfinite(file_offset)):
+        raise TerrainError(f"{path}: scale {file_scale!r} / offset {file_offset!r} are not usable")
     scale = file_scale if scale is None else float(scale)
     offset = file_offset if offset is None else float(offset)
-    if nodata is None:
-        nodata = _gdal_nodata(tags.get(GDAL_NODATA_TAG), path)
+    if nodata is None and file_nodata is not None:
+        nodata = float(file_nodata)
 
     gaps = ~np.isfinite(stored) if stored.dtype.kind == "f" else np.zeros(stored.shape, dtype=bool)
     if nodata is not None:
@@ -688,17 +733,31 @@ def _read(
     values = stored.astype(np.float64) * scale + offset
     values[gaps] = np.nan
     if gaps.all():
+        where = "" if bounds_m is None else " in the swath's window"
         raise TerrainError(
-            f"{path} holds only nodata" + (f" ({_format_number(nodata)})" if nodata is not None else "")
+            f"{path} holds only nodata{where}"
+            + (f" ({_format_number(nodata)})" if nodata is not None else "")
         )
-
-    x0, y0, dx, dy, south_up = _georeference(tags, stored.shape, path, geo_keys.get(GT_RASTER_TYPE_GEO_KEY))
-    if not south_up:
+    # The node of a pixel is its centre: half a pixel in from the corner GDAL states.
+    x0 = info.left_m + (col_off + 0.5) * info.dx_m
+    if info.dy_m > 0:  # north-up: south-first row 0 is the window's last file row
+        y0 = info.top_m - (row_off + rows - 0.5) * info.dy_m
         values = values[::-1]
+        dy = info.dy_m
+    else:
+        y0 = info.top_m + (row_off + 0.5) * -info.dy_m
+        dy = -info.dy_m
     try:
-        return Raster(values, x0, y0, dx, dy), projection
+        raster = Raster(values, x0, y0, info.dx_m, dy)
     except TerrainError as error:
         raise TerrainError(f"{path}: {error}") from None
+    return _Band(raster, projection, body, info)
+
+
+def _extent_text(info: RasterInfo) -> str:
+    bottom = info.top_m - info.rows * info.dy_m
+    y_lo, y_hi = sorted((bottom, info.top_m))
+    return f"x {info.left_m:.1f}..{info.left_m + info.cols * info.dx_m:.1f} m, y {y_lo:.1f}..{y_hi:.1f} m"
 
 
 class _DropNodataWarnings(logging.Filter):
@@ -708,11 +767,11 @@ class _DropNodataWarnings(logging.Filter):
 
 @contextlib.contextmanager
 def _quiet_tifffile_nodata_warning():  # type: ignore[no-untyped-def]
-    """Silence tifffile's own GDAL_NODATA parsing while a file is read.
+    """Silence tifffile's own GDAL_NODATA parsing while a file's tags are read.
 
     tifffile warns that 32767 "is not castable to int16" (it checks the value's smallest
-    unsigned type), which is the original DEM's nodata. This module parses the tag
-    itself, so the warning is noise; the filter is removed again afterwards.
+    unsigned type), which is the original DEM's nodata. GDAL reads the tag; the warning
+    is noise; the filter is removed again afterwards.
     """
     log = logging.getLogger("tifffile")
     quiet = _DropNodataWarnings()
@@ -721,43 +780,6 @@ def _quiet_tifffile_nodata_warning():  # type: ignore[no-untyped-def]
         yield
     finally:
         log.removeFilter(quiet)
-
-
-#: The largest raster band read into memory (4 GiB).
-MAX_RASTER_BYTES = 4 << 30
-
-
-def _read_band(tif: tifffile.TiffFile, band: int, path: Path) -> tuple[np.ndarray, dict[int, object]]:
-    """The stored 2-D array of ``band`` and the first page's tag values by code."""
-    pages = _image_pages(tif, path)
-    first = pages[0]
-    # A header may declare any size; refuse before allocating rather than run out of memory.
-    declared = math.prod(int(v) for v in first.shape) * np.dtype(first.dtype or np.uint8).itemsize
-    if declared > MAX_RASTER_BYTES:
-        raise TerrainError(
-            f"{path} declares a {'x'.join(map(str, first.shape))} {first.dtype} image ({declared / 2**30:.1f} GiB); "
-            f"rasters over {MAX_RASTER_BYTES / 2**30:.0f} GiB are refused (crop it first, e.g. with gdal_translate -srcwin)"
-        )
-    tags = {tag.code: tag.value for tag in first.tags}
-    axes = first.axes
-    if "S" in axes and first.shape[axes.index("S")] > 1:
-        samples = first.shape[axes.index("S")]
-        if band >= samples:
-            raise TerrainError(f"{path} has {samples} bands; band {band} does not exist")
-        data = np.take(first.asarray(), band, axis=axes.index("S"))
-    else:
-        if band >= len(pages):
-            raise TerrainError(f"{path} has {len(pages)} band(s); band {band} does not exist")
-        page = pages[band]
-        if page.shape != first.shape:
-            raise TerrainError(f"{path}: page {band} is {page.shape}, unlike the first page {first.shape}")
-        data = page.asarray()
-    data = np.asarray(data)
-    if data.ndim != 2:
-        data = np.squeeze(data)
-    if data.ndim != 2:
-        raise TerrainError(f"{path} holds a {data.ndim}-D image (axes {axes}); expected a 2-D raster")
-    return data, tags
 
 
 def _matches_nodata(stored: np.ndarray, nodata: float) -> np.ndarray:
@@ -771,50 +793,6 @@ def _matches_nodata(stored: np.ndarray, nodata: float) -> np.ndarray:
     if not (nodata.is_integer() and limits.min <= nodata <= limits.max):
         return np.zeros(stored.shape, dtype=bool)  # no stored value can equal it
     return stored == int(nodata)
-
-
-def _gdal_nodata(value: object, path: Path) -> float | None:
-    if value is None:
-        return None
-    text = value.decode("ascii", "replace") if isinstance(value, bytes) else str(value)
-    text = text.strip("\x00 \t\r\n")
-    if not text:
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise TerrainError(f"{path}: GDAL_NODATA tag {text!r} is not a number") from None
-
-
-def _gdal_scale_offset(value: object, band: int, path: Path) -> tuple[float, float]:
-    """(scale, offset) for ``band`` from a GDAL_METADATA XML string; (1, 0) when absent."""
-    scale, offset = 1.0, 0.0
-    if value is None:
-        return scale, offset
-    text = value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
-    text = text.strip("\x00 \t\r\n")
-    if not text:
-        return scale, offset
-    try:
-        root = ElementTree.fromstring(text)
-    except ElementTree.ParseError as error:
-        raise TerrainError(f"{path}: GDAL_METADATA tag is not valid XML ({error})") from None
-    for item in root.iter("Item"):
-        role = (item.get("role") or "").lower()
-        sample = item.get("sample")
-        if role not in ("scale", "offset") or (sample is not None and sample.strip() != str(band)):
-            continue
-        try:
-            number = float((item.text or "").strip())
-        except ValueError:
-            raise TerrainError(f"{path}: GDAL_METADATA {role} {item.text!r} is not a number") from None
-        if role == "scale":
-            scale = number
-        else:
-            offset = number
-    if not (math.isfinite(scale) and scale != 0 and math.isfinite(offset)):
-        raise TerrainError(f"{path}: GDAL_METADATA scale {scale!r} / offset {offset!r} are not usable")
-    return scale, offset
 
 
 def _geo_keys(tags: dict[int, object], path: Path) -> dict[int, GeoKeyValue | tuple[GeoKeyValue, ...]]:
@@ -971,55 +949,6 @@ def _geographic_name(citation: str | None) -> str | None:
     return citation.split("GCS Name = ", 1)[1].split("|", 1)[0].strip() or None
 
 
-def _georeference(
-    tags: dict[int, object], shape: tuple[int, int], path: Path, raster_type: object
-) -> tuple[float, float, float, float, bool]:
-    """(x0, y0, dx, dy, south_up) of the node of south-first row 0, column 0.
-
-    ``raster_type`` is the GTRasterTypeGeoKey (PixelIsArea when None). ``south_up`` is
-    True when the file's rows already run south to north (a negative y pixel scale), so
-    no flip is needed.
-    """
-    rows, _ = shape
-    scale_tag = tags.get(MODEL_PIXEL_SCALE_TAG)
-    tiepoint_tag = tags.get(MODEL_TIEPOINT_TAG)
-    transform_tag = tags.get(MODEL_TRANSFORMATION_TAG)
-    if scale_tag is not None and tiepoint_tag is not None:
-        scale_values = [float(v) for v in np.asarray(scale_tag, dtype=np.float64).ravel()]
-        tie = [float(v) for v in np.asarray(tiepoint_tag, dtype=np.float64).ravel()]
-        if len(scale_values) < 2 or len(tie) < 6:
-            raise TerrainError(f"{path}: malformed ModelPixelScale or ModelTiepoint tag")
-        sx, sy = scale_values[0], scale_values[1]
-        tie_col, tie_row, tie_x, tie_y = tie[0], tie[1], tie[3], tie[4]
-    elif transform_tag is not None:
-        matrix = [float(v) for v in np.asarray(transform_tag, dtype=np.float64).ravel()]
-        if len(matrix) != 16:
-            raise TerrainError(f"{path}: malformed ModelTransformation tag")
-        if matrix[1] != 0.0 or matrix[4] != 0.0:
-            raise TerrainError(
-                f"{path} is rotated or sheared (ModelTransformationTag); only north-up rasters are supported"
-            )
-        sx, sy = matrix[0], -matrix[5]
-        tie_col, tie_row, tie_x, tie_y = 0.0, 0.0, matrix[3], matrix[7]
-    elif tiepoint_tag is not None:
-        raise TerrainError(f"{path} has tiepoints but no pixel scale (ground control points); not supported")
-    else:
-        raise TerrainError(f"{path} has no georeferencing (ModelPixelScale and ModelTiepoint tags)")
-    if not all(math.isfinite(v) for v in (sx, sy, tie_col, tie_row, tie_x, tie_y)):
-        raise TerrainError(f"{path}: georeferencing tags hold non-finite numbers")
-    if sx <= 0 or sy == 0:
-        raise TerrainError(f"{path}: pixel scale ({sx:g}, {sy:g}) is mirrored or zero; not supported")
-    # PixelIsArea (the default): the tiepoint is a pixel corner and nodes are pixel
-    # centres, half a pixel in. PixelIsPoint: the tiepoint is the node itself.
-    half = 0.0 if raster_type == RASTER_PIXEL_IS_POINT else 0.5
-    x0 = tie_x + (0.0 - tie_col + half) * sx
-    if sy > 0:  # north-up: y falls with the file row; south-first row 0 is the last one
-        y0 = tie_y - (rows - 1 - tie_row + half) * sy
-        return x0, y0, sx, sy, False
-    y0 = tie_y - (0.0 - tie_row + half) * sy
-    return x0, y0, sx, -sy, True
-
-
 # ---------------------------------------------------------------------------------------
 # Terrains
 # ---------------------------------------------------------------------------------------
@@ -1037,10 +966,12 @@ def terrain_from_geotiff(
     science_nodata: float | None = None,
     swath_m: float | None = None,
     spacing_m: float | None = None,
+    dem_center_xy_m: str | tuple[float, float] | None = None,
+    dem_center_lat_lon: str | tuple[float, float] | None = None,
     metres_per_unit: float = 1000.0,
     science_blind_stride: int = 2,
     default_samples: int | None = None,
-    body: str = "moon",
+    body: str | None = None,
     gravity_m_s2: float | None = None,
     name: str | None = None,
     field_name: str | None = None,
@@ -1062,11 +993,20 @@ def terrain_from_geotiff(
             such that fits in the overlap around the centre, at most 6000 m.
         spacing_m: grid spacing, metres. Default: the science pixel size; without a
             science raster, the larger of 250 m and 10 DEM pixels.
+        dem_center_xy_m: the swath's centre as map x, y in the DEM's projection, metres
+            (a pair or the text "X,Y"), instead of the paper's rule. Only the window
+            around the swath is read from the files, so a swath of a map too large for
+            memory works.
+        dem_center_lat_lon: the same as latitude and longitude, degrees ("LAT,LON", east
+            positive; planetocentric on a sphere, the CRS's geodetic latitude on an
+            ellipsoid), converted by PROJ (GDAL's `rasterio.warp.transform`) into the
+            DEM's CRS, which the file must state.
         metres_per_unit, science_blind_stride, default_samples: as in
             `terrains.base.Terrain`; default_samples defaults to half the grid.
         body: the body the DEM maps, which sets gravity (`terrains.base.GRAVITY_M_S2`:
-            moon, mars or earth). A GeoTIFF does not say; the default is the Moon, the
-            body this simulator is built for.
+            moon, mars or earth). Default: the body the DEM's CRS is on
+            (`terrains.rasters.body_of_crs`: an IAU code, an EPSG datum, the datum's name
+            or the ellipsoid's radius), else the Moon, the body this simulator is built for.
         gravity_m_s2: gravity, m/s^2, overriding the body's.
         name, field_name, field_units: labels; defaults name the files.
     Returns:
@@ -1078,11 +1018,10 @@ def terrain_from_geotiff(
             options.
     """
     metres_per_unit = positive_number("metres_per_unit", metres_per_unit)
-    if body not in GRAVITY_M_S2:
+    if body is not None and body not in GRAVITY_M_S2:
         raise TerrainError(f"unknown body {body!r}; expected one of {', '.join(GRAVITY_M_S2)}")
-    gravity_m_s2 = positive_number(
-        "gravity_m_s2", GRAVITY_M_S2[body] if gravity_m_s2 is None else gravity_m_s2
-    )
+    if gravity_m_s2 is not None:
+        gravity_m_s2 = positive_number("gravity_m_s2", gravity_m_s2)
     if isinstance(science_blind_stride, bool) or not isinstance(science_blind_stride, (int, np.integer)):
         raise TerrainError(f"science_blind_stride must be a positive integer, got {science_blind_stride!r}")
     if science_blind_stride < 1:
@@ -1093,19 +1032,65 @@ def terrain_from_geotiff(
         or default_samples < 1
     ):
         raise TerrainError(f"default_samples must be a positive integer or None, got {default_samples!r}")
+    if dem_center_xy_m is not None and dem_center_lat_lon is not None:
+        raise TerrainError("give the swath's centre once: dem_center_xy_m or dem_center_lat_lon, not both")
+    centre_xy = _pair("dem_center_xy_m", dem_center_xy_m, "X,Y in metres")
+    centre_lat_lon = _pair("dem_center_lat_lon", dem_center_lat_lon, "LAT,LON in degrees")
+    if centre_lat_lon is not None and not (
+        -90 <= centre_lat_lon[0] <= 90 and -360 <= centre_lat_lon[1] <= 360
+    ):
+        raise TerrainError(
+            f"dem_center_lat_lon must be a latitude in [-90, 90] and a longitude in [-360, 360] degrees, "
+            f"got {centre_lat_lon[0]:g},{centre_lat_lon[1]:g}"
+        )
+    if swath_m is not None:
+        swath_m = positive_number("swath_m", swath_m)
+    if spacing_m is not None:
+        spacing_m = positive_number("spacing_m", spacing_m)
 
     dem_path = Path(dem_path)
-    elevation, projection = _read(dem_path, scale=dem_scale, offset=dem_offset, nodata=dem_nodata, band=0)
+    science_path = None if science_path is None else Path(science_path)
+    bounds_m = None
+    if centre_xy is not None or centre_lat_lon is not None:
+        dem_info, dem_crs = _header(dem_path)
+        if centre_lat_lon is not None:
+            centre_xy = _centre_of_lat_lon(dem_path, dem_crs, *centre_lat_lon)
+        if spacing_m is None:
+            if science_path is None:
+                spacing_m = max(
+                    DEFAULT_MIN_SPACING_M, DEFAULT_SPACING_DEM_PIXELS * max(dem_info.dx_m, abs(dem_info.dy_m))
+                )
+            else:
+                science_info, _ = _header(science_path)
+                spacing_m = max(science_info.dx_m, abs(science_info.dy_m))
+        # The window: the swath, the ground kept beyond its outer cells (one spacing, as
+        # `terrain_from_rasters` crops) and one spacing more for the default swath's fit.
+        half_m = (DEFAULT_MAX_SWATH_M if swath_m is None else swath_m) / 2 + 2 * spacing_m
+        cx, cy = centre_xy  # type: ignore[misc]
+        bounds_m = (cx - half_m, cx + half_m, cy - half_m, cy + half_m)
+        _check_inside(dem_path, dem_info, centre_xy)  # type: ignore[arg-type]
+
+    dem = _read(dem_path, scale=dem_scale, offset=dem_offset, nodata=dem_nodata, band=0, bounds_m=bounds_m)
+    elevation, projection = dem.raster, dem.projection
     if science_path is None:
         science = elevation
         labels = (f"DEM {dem_path}", f"DEM {dem_path}")
     else:
-        science_path = Path(science_path)
-        science, science_projection = _read(
-            science_path, scale=science_scale, offset=science_offset, nodata=science_nodata, band=0
+        science_band = _read(
+            science_path,
+            scale=science_scale,
+            offset=science_offset,
+            nodata=science_nodata,
+            band=0,
+            bounds_m=bounds_m,
         )
+        science = science_band.raster
         labels = (f"DEM {dem_path}", f"science {science_path}")
-        projection = _shared_projection(projection, science_projection, labels)
+        projection = _shared_projection(projection, science_band.projection, labels)
+    body = body or dem.body or DEFAULT_BODY
+    if body not in GRAVITY_M_S2:
+        body = DEFAULT_BODY
+    gravity_m_s2 = GRAVITY_M_S2[body] if gravity_m_s2 is None else gravity_m_s2
 
     if spacing_m is None:
         if science_path is None:
@@ -1117,7 +1102,10 @@ def terrain_from_geotiff(
     spacing_m = positive_number("spacing_m", spacing_m)
 
     x_min, x_max, y_min, y_max = overlap_extent_m(elevation, science, labels=labels)
-    centre_x, centre_y = swath_centre_m(elevation, science, labels=labels)
+    if centre_xy is None:
+        centre_x, centre_y = swath_centre_m(elevation, science, labels=labels)
+    else:
+        centre_x, centre_y = centre_xy
     if swath_m is None:
         room_m = min(centre_x - x_min, x_max - centre_x, centre_y - y_min, y_max - centre_y)
         # Keep one spacing of driving surface beyond the outermost cells, as the analytic
@@ -1133,7 +1121,6 @@ def terrain_from_geotiff(
                 "pass a smaller spacing_m"
             )
     else:
-        swath_m = positive_number("swath_m", swath_m)
         ratio = swath_m / (2 * spacing_m)
         half_cells = int(round(ratio))
         if abs(ratio - half_cells) > 1e-6 * max(1.0, ratio) or half_cells < 1:
@@ -1164,6 +1151,70 @@ def terrain_from_geotiff(
         field_units=field_units if field_units is not None else default_units,
         projection=projection,
     )
+
+
+def _pair(name: str, value: str | tuple[float, float] | None, what: str) -> tuple[float, float] | None:
+    """Two finite numbers from a pair or the text "A,B"; None for None."""
+    if value is None:
+        return None
+    parts = (
+        value.split(",")
+        if isinstance(value, str)
+        else list(value)
+        if isinstance(value, (tuple, list))
+        else None
+    )
+    try:
+        numbers = tuple(float(part) for part in parts)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        numbers = ()
+    if len(numbers) != 2 or not all(math.isfinite(n) for n in numbers):
+        raise TerrainError(f'{name} must be {what} as two numbers, e.g. "-89.45,222.7", got {value!r}')
+    return numbers  # type: ignore[return-value]
+
+
+def _header(path: Path) -> tuple[RasterInfo, object]:
+    """A raster's header (`terrains.rasters.raster_info`) and GDAL's CRS, no pixel read."""
+    path = _existing_file(path)
+    with open_raster(path) as dataset:
+        _file_projection(dataset, path)  # a raster in degrees is refused for that first
+        return raster_info(dataset, path), dataset.crs
+
+
+def _centre_of_lat_lon(
+    path: Path, crs: object, latitude_deg: float, longitude_deg: float
+) -> tuple[float, float]:
+    """The DEM's map x, y of a latitude and longitude (`terrains.rasters.map_xy_m_of_lon_lat`)."""
+    if crs is None:
+        raise TerrainError(
+            f"{path} states no CRS, so a latitude and longitude cannot be placed on it; give "
+            "--dem-center-xy-m in the DEM's own metres instead"
+        )
+    try:
+        x, y = map_xy_m_of_lon_lat(crs, longitude_deg, latitude_deg)
+    except TerrainError as error:
+        raise TerrainError(f"{path}: {error}") from None
+    except Exception as error:  # noqa: BLE001 - PROJ's refusal, on one line
+        raise TerrainError(
+            f"{path}: latitude {latitude_deg:g}, longitude {longitude_deg:g} cannot be converted to its CRS "
+            f"({' '.join(str(error).split())})"
+        ) from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise TerrainError(
+            f"{path}: latitude {latitude_deg:g}, longitude {longitude_deg:g} has no place in its projection"
+        )
+    return x, y
+
+
+def _check_inside(path: Path, info: RasterInfo, centre_xy_m: tuple[float, float]) -> None:
+    """TerrainError naming the file when the swath's centre is off its map."""
+    x, y = centre_xy_m
+    bottom = info.top_m - info.rows * info.dy_m
+    y_lo, y_hi = sorted((bottom, info.top_m))
+    if not (info.left_m <= x <= info.left_m + info.cols * info.dx_m and y_lo <= y <= y_hi):
+        raise TerrainError(
+            f"{path}: the swath's centre ({x:.1f}, {y:.1f}) m lies outside the map ({_extent_text(info)})"
+        )
 
 
 def _shared_projection(

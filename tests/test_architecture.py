@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Top-level modules each package may import, beyond the standard library and itself.
 ALLOWED = {
-    "terrains": {"numpy", "tifffile", "trimesh"},
+    # rasterio: GDAL reads every raster (terrains.rasters); tifffile: the GeoTIFF writer and GeoKeys.
+    "terrains": {"numpy", "tifffile", "trimesh", "rasterio"},
     "models": {"numpy", "torch", "gpytorch", "linear_operator"},
     "strategies": {"numpy"},
 }
