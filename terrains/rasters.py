@@ -302,8 +302,10 @@ def projection_of_crs(crs: Any, path: Path) -> Projection | None:
             f"{path} states a CRS that is neither projected nor geographic; reproject it first, e.g. "
             + REPROJECT_EXAMPLE
         )
-    units = crs.linear_units
-    if units not in ("metre", "meter", "m"):
+    units, factor = crs.linear_units_factor
+    # GDAL's ISIS3 driver names its unit "unknown" with factor 1: ISIS3's Mapping group
+    # states the corner and PixelResolution in metres (https://gdal.org/drivers/raster/isis3.html).
+    if factor != 1.0 or units.lower() not in ("metre", "meter", "m", "unknown"):
         raise TerrainError(
             f"{path} has map coordinates in {units}; only metres are supported: reproject it to the "
             "same projection in metres first, e.g. gdalwarp -t_srs '<its PROJ string> +units=m' IN.tif OUT.tif"
@@ -374,7 +376,11 @@ def body_of_crs(crs_wkt: str | None) -> str | None:
         body = NAIF_BODIES.get(code[:-2])
         if body is not None:
             return body
-    if re.search(r'(?:AUTHORITY|ID)\["EPSG"', crs_wkt):
+    # EPSG registers only Earth's datums and ellipsoids (its units are anyone's).
+    if re.search(
+        r'(?:DATUM|SPHEROID|ELLIPSOID)\["[^"]*",[^\[\]]*(?:\[[^\]]*\][^\[\]]*)*?(?:AUTHORITY|ID)\["EPSG"',
+        crs_wkt,
+    ):
         return "earth"
     datum = _wkt_name(crs_wkt, "DATUM") or ""
     for body, words in (("moon", ("moon", "lunar")), ("mars", ("mars",)), ("earth", ("wgs", "earth"))):

@@ -49,7 +49,16 @@ __all__ = [
 
 MODES = ("physics", "grid")
 #: Run options that are the GeoTIFF reader's (`terrains.geotiff.terrain_from_geotiff`) keywords.
-GEOTIFF_OPTIONS = ("dem_scale", "dem_nodata", "science_scale", "science_nodata", "swath_m", "spacing_m")
+GEOTIFF_OPTIONS = (
+    "dem_scale",
+    "dem_nodata",
+    "science_scale",
+    "science_nodata",
+    "swath_m",
+    "spacing_m",
+    "dem_center_xy_m",
+    "dem_center_lat_lon",
+)
 #: Groups of the CLI's help, in order.
 GROUPS = ("world", "method", "episode", "physics")
 
@@ -206,6 +215,24 @@ class RunConfig:
         flag="--spacing-m",
         unit="m",
         group="world",
+        campaign=None,
+        needs="dem",
+    )
+    dem_center_xy_m: str | None = option(
+        help="DEM: centre the swath at map X,Y in the DEM's projection (reads only the swath's window)",
+        flag="--dem-center-xy-m",
+        unit="m",
+        group="world",
+        metavar="X,Y",
+        campaign=None,
+        needs="dem",
+    )
+    dem_center_lat_lon: str | None = option(
+        help="DEM: centre the swath at LAT,LON in degrees (east positive), through the DEM's CRS",
+        flag="--dem-center-lat-lon",
+        unit="deg",
+        group="world",
+        metavar="LAT,LON",
         campaign=None,
         needs="dem",
     )

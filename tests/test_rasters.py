@@ -1,0 +1,320 @@
+"""DEMs and science maps through GDAL: every layout and compression GDAL writes, ISIS3 and
+PDS4, reads as the same terrain as the uncompressed GeoTIFF, bit for bit; the body comes
+from the CRS; a swath centred at a map point or a latitude and longitude reads only its
+window; bad input is one line naming the file.
+
+Each variant is written here with rasterio (GDAL itself), never shipped.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+import rasterio.warp
+
+from rover_sim.cli import main
+from terrains.base import MOON_SOUTH_POLAR_STEREOGRAPHIC, Raster, TerrainError
+from terrains.geotiff import read_geotiff, read_projection, terrain_from_geotiff, write_geotiff
+from terrains.rasters import body_of_crs, map_xy_m_of_lon_lat
+
+MOON = "IAU_2015:30135"  # the Moon's south polar stereographic (PROJ's IAU register)
+PIXEL_M = 10.0
+ROWS, COLS = 90, 110
+# The DEM's north-west corner: about 87.4 deg S on the 45 deg E meridian, binary-exact.
+LEFT_M, TOP_M = 54_000.0, 55_000.0
+ISIS_NULL_INT16 = -32768  # ISIS3's NULL special pixel for 16-bit signed data (ISIS special pixels)
+
+#: (id, stored dtype, GDAL driver, creation options, file suffix).
+VARIANTS = [
+    ("lzw-predictor2", "int16", "GTiff", {"compress": "lzw", "predictor": 2}, ".tif"),
+    ("deflate-predictor2", "int16", "GTiff", {"compress": "deflate", "predictor": 2}, ".tif"),
+    ("zstd-predictor2", "int16", "GTiff", {"compress": "zstd", "predictor": 2}, ".tif"),
+    ("deflate-predictor3", "float32", "GTiff", {"compress": "deflate", "predictor": 3}, ".tif"),
+    ("lzw-predictor3", "float32", "GTiff", {"compress": "lzw", "predictor": 3}, ".tif"),
+    ("zstd-predictor3", "float32", "GTiff", {"compress": "zstd", "predictor": 3}, ".tif"),
+    ("tiled", "float32", "GTiff", {"tiled": True, "blockxsize": 32, "blockysize": 32}, ".tif"),
+    ("striped", "int16", "GTiff", {"blockysize": 7, "compress": "packbits"}, ".tif"),
+    ("bigtiff", "float32", "GTiff", {"BIGTIFF": "YES", "compress": "deflate"}, ".tif"),
+    ("cog", "int16", "COG", {"compress": "deflate", "predictor": 2, "blocksize": 128}, ".tif"),
+    ("isis3", "int16", "ISIS3", {}, ".cub"),
+    ("pds4", "float32", "PDS4", {"VAR_TARGET": "Moon", "VAR_TARGET_TYPE": "Satellite"}, ".xml"),
+]
+
+
+def _surface() -> np.ndarray:
+    """(ROWS, COLS) heights in metres, north row first, with three gaps (NaN); whole
+    half-metres, so int16 half-metre counts and float32 metres hold them exactly."""
+    rows, cols = np.mgrid[0:ROWS, 0:COLS]
+    heights = np.round(2.0 * (40.0 * np.sin(cols / 9.0) + 25.0 * np.cos(rows / 7.0) - 3000.0)) / 2.0
+    heights[5, 7] = heights[40, 60] = heights[ROWS - 1, 0] = np.nan
+    return heights
+
+
+def _write(path: Path, heights: np.ndarray, dtype: str, driver: str, options: dict) -> None:
+    """Write ``heights`` (north row first) with GDAL: int16 half-metre counts with GDAL's
+    scale 0.5 (ISIS3: its NULL as nodata), or float32 metres with nodata -9999."""
+    gaps = np.isnan(heights)
+    if dtype == "int16":
+        nodata = ISIS_NULL_INT16 if driver == "ISIS3" else 32767
+        data = np.where(gaps, nodata, np.nan_to_num(heights) / 0.5).astype(np.int16)
+        scale = 0.5
+    else:
+        nodata, scale = -9999.0, 1.0
+        data = np.where(gaps, nodata, heights).astype(np.float32)
+    transform = rasterio.transform.from_origin(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
+    with rasterio.open(
+        path, "w", driver=driver, width=COLS, height=ROWS, count=1, dtype=dtype, crs=MOON,
+        transform=transform, nodata=nodata, **options,
+    ) as dataset:  # fmt: skip
+        dataset.scales, dataset.offsets = (scale,), (0.0,)
+        dataset.write(data, 1)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    """The uncompressed reference (this project's own writer) and every variant."""
+    folder = tmp_path_factory.mktemp("variants")
+    heights = _surface()
+    reference = folder / "reference.tif"
+    south_first = heights[::-1]
+    write_geotiff(
+        reference,
+        Raster(south_first, LEFT_M + PIXEL_M / 2, TOP_M - PIXEL_M * (ROWS - 0.5), PIXEL_M, PIXEL_M),
+        dtype="float32",
+        nodata=-9999.0,
+        projection=MOON_SOUTH_POLAR_STEREOGRAPHIC,
+    )
+    paths = {"reference": reference}
+    for name, dtype, driver, options, suffix in VARIANTS:
+        paths[name] = folder / f"{name}{suffix}"
+        _write(paths[name], heights, dtype, driver, options)
+    assert not list(folder.glob("*.aux.xml"))
+    return paths
+
+
+SWATH = {"swath_m": 600.0, "spacing_m": 50.0}
+
+
+def _assert_same_terrain(terrain, reference) -> None:
+    assert np.array_equal(terrain.elevation.values, reference.elevation.values, equal_nan=True)
+    for attribute in ("x0_m", "y0_m", "dx_m", "dy_m"):
+        assert getattr(terrain.elevation, attribute) == getattr(reference.elevation, attribute)
+    assert np.array_equal(terrain.truth, reference.truth)
+    assert np.array_equal(terrain.grid_xy_m, reference.grid_xy_m)
+    assert np.array_equal(terrain.origin_world_m, reference.origin_world_m)
+    assert terrain.gravity_m_s2 == reference.gravity_m_s2 == 1.62  # the CRS says: the Moon
+
+
+@pytest.mark.parametrize("variant", [v[0] for v in VARIANTS])
+def test_every_variant_reads_as_the_uncompressed_terrain_bit_for_bit(files, variant):
+    reference = terrain_from_geotiff(files["reference"], **SWATH)
+    terrain = terrain_from_geotiff(files[variant], **SWATH)
+    _assert_same_terrain(terrain, reference)
+    assert terrain.projection.same_definition(MOON_SOUTH_POLAR_STEREOGRAPHIC)
+    assert terrain.projection.authority_code == "IAU_2015:30135"
+    assert np.isnan(read_geotiff(files[variant]).values).sum() == 3
+
+
+@pytest.mark.parametrize("variant", ["zstd-predictor3", "cog", "isis3", "pds4"])
+def test_a_grid_run_on_a_variant_matches_the_uncompressed_one(files, tmp_path, variant):
+    documents = {}
+    for name in ("reference", variant):
+        out = tmp_path / name
+        status = main(["run", "--dem", str(files[name]), "--swath-m", "600", "--spacing-m", "50",
+                       "--mode", "grid", "--samples", "12", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
+        assert status == 0
+        documents[name] = json.loads((out / "metrics.json").read_text())
+    reference, other = documents["reference"], documents[variant]
+    assert other["projection"]["authority_code"] == reference["projection"]["authority_code"]
+    for key in ("samples", "rms_history", "final_rms"):
+        if key in reference:
+            assert other[key] == reference[key], key
+
+
+def test_a_physics_run_on_the_cog_matches_the_uncompressed_one(files, tmp_path):
+    results = {}
+    for name in ("reference", "cog"):
+        out = tmp_path / name
+        status = main(["run", "--dem", str(files[name]), "--swath-m", "600", "--spacing-m", "50",
+                       "--mode", "physics", "--seed-samples", "2", "--samples", "3", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
+        assert status == 0
+        results[name] = json.loads((out / "metrics.json").read_text())
+    for key in ("samples", "final_rms"):
+        if key in results["reference"]:
+            assert _without_timings(results["cog"][key]) == _without_timings(results["reference"][key]), key
+
+
+def _without_timings(value):
+    """``value`` with every wall-clock field (``wall_s``, ``*_wall_s``) left out."""
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if not k.endswith("wall_s")}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------------------
+# The body from the CRS
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("crs", "body"),
+    [
+        ("IAU_2015:30135", "moon"),
+        ("IAU_2015:49900", "mars"),  # Mars (2015) - Sphere / Ocentric
+        ("EPSG:32633", "earth"),
+        ("+proj=eqc +R=3396190 +units=m", "mars"),  # an unnamed sphere the size of Mars
+        ("+proj=stere +lat_0=-90 +R=1737151.4 +units=m", "moon"),  # LOLA's older sphere
+        ("+proj=eqc +R=2439400 +units=m", None),  # Mercury: not a body the simulator knows
+    ],
+)
+def test_the_body_comes_from_the_crs(crs, body):
+    assert body_of_crs(rasterio.crs.CRS.from_string(crs).to_wkt()) == body
+
+
+def test_a_mars_dem_gets_mars_gravity_and_body_overrides(tmp_path):
+    path = tmp_path / "mars.tif"
+    transform = rasterio.transform.from_origin(0.0, 1000.0, 10.0, 10.0)
+    with rasterio.open(path, "w", driver="GTiff", width=60, height=60, count=1, dtype="float32",
+                       crs="IAU_2015:49910", transform=transform) as dataset:  # fmt: skip
+        dataset.write(np.fromfunction(lambda r, c: r + c, (60, 60), dtype=np.float32), 1)
+    assert terrain_from_geotiff(path, swath_m=300.0, spacing_m=50.0).gravity_m_s2 == 3.71
+    assert terrain_from_geotiff(path, swath_m=300.0, spacing_m=50.0, body="moon").gravity_m_s2 == 1.62
+    out = tmp_path / "run"
+    assert main(["run", "--dem", str(path), "--swath-m", "300", "--spacing-m", "50", "--mode", "grid",
+                 "--seed-samples", "2", "--samples", "4", "--quiet", "--no-render", "--out", str(out)]) == 0  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------
+# A swath from a large map
+# ---------------------------------------------------------------------------------------
+
+
+def test_a_swath_at_a_map_point_reads_only_its_window_and_matches_the_whole_read(files, monkeypatch):
+    from terrains import rasters
+
+    centre = (LEFT_M + 555.0, TOP_M - 455.0)
+    windows = []
+    original = rasters.read_window
+
+    def spy(dataset, info, path, *, band, window):
+        windows.append(window)
+        return original(dataset, info, path, band=band, window=window)
+
+    monkeypatch.setattr("terrains.geotiff.read_window", spy)
+    windowed = terrain_from_geotiff(
+        files["tiled"], dem_center_xy_m=f"{centre[0]},{centre[1]}", swath_m=300.0, spacing_m=50.0
+    )
+    _, _, rows, cols = windows[-1]
+    assert rows * cols < ROWS * COLS / 3  # a window, not the file
+    assert tuple(windowed.origin_world_m) == centre
+    # The same swath cut from the whole raster: the same cells, heights and field.
+    whole = Raster(
+        read_geotiff(files["tiled"]).values, LEFT_M + 5.0, TOP_M - PIXEL_M * (ROWS - 0.5), 10.0, 10.0
+    )
+    heights = whole.sample(windowed.grid_xy_m + np.array(centre))
+    assert np.array_equal(heights, windowed.height_at(windowed.grid_xy_m))
+    assert windowed.grid_shape == (7, 7)
+
+
+def test_a_swath_at_a_latitude_and_longitude_lands_where_proj_puts_it(files):
+    # The DEM's middle, as latitude and longitude on the Moon's sphere (PROJ, inverse).
+    middle = (LEFT_M + COLS * PIXEL_M / 2, TOP_M - ROWS * PIXEL_M / 2)
+    crs = rasterio.crs.CRS.from_string(MOON)
+    lon, lat = rasterio.warp.transform(crs, "+proj=longlat +R=1737400 +no_defs", [middle[0]], [middle[1]])
+    terrain = terrain_from_geotiff(files["cog"], dem_center_lat_lon=f"{lat[0]!r},{lon[0]!r}", **SWATH)
+    assert np.allclose(terrain.origin_world_m, middle, atol=1e-6)
+    assert map_xy_m_of_lon_lat(crs, lon[0], lat[0]) == pytest.approx(middle, abs=1e-6)
+    # The same, cross-checked by this project's own spherical formulas.
+    from terrains.geotiff import map_m_from_lon_lat
+
+    x, y = map_m_from_lon_lat(MOON_SOUTH_POLAR_STEREOGRAPHIC, lon[0], lat[0])
+    assert (float(x), float(y)) == pytest.approx(middle, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("options", "fragment"),
+    [
+        ({"dem_center_xy_m": "0,0"}, "outside the map"),
+        ({"dem_center_lat_lon": "-80,45"}, "outside the map"),
+        ({"dem_center_lat_lon": "north,45"}, "LAT,LON"),
+        ({"dem_center_lat_lon": "-95,45"}, "[-90, 90]"),
+        ({"dem_center_xy_m": "1,2,3"}, "X,Y"),
+        ({"dem_center_xy_m": "55000,54000", "dem_center_lat_lon": "-87,45"}, "not both"),
+    ],
+)
+def test_bad_swath_centres_are_one_line_naming_the_problem(files, options, fragment):
+    with pytest.raises(TerrainError) as error:
+        terrain_from_geotiff(files["cog"], **SWATH, **options)
+    assert fragment in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_swath_centre_on_the_command_line_and_bad_input_exits_2_writing_nothing(files, tmp_path, capsys):
+    out = tmp_path / "run"
+    centre = f"{LEFT_M + 555.0},{TOP_M - 455.0}"
+    assert main(["run", "--dem", str(files["pds4"]), "--dem-center-xy-m", centre, "--swath-m", "600",
+                 "--spacing-m", "50", "--mode", "grid", "--seed-samples", "2", "--samples", "4", "--quiet", "--no-render",
+                 "--out", str(out)]) == 0  # fmt: skip
+    document = json.loads((out / "metrics.json").read_text())
+    assert document["projection"]["authority_code"] == "IAU_2015:30135"
+    bad = tmp_path / "bad"
+    capsys.readouterr()
+    assert main(["run", "--dem", str(files["pds4"]), "--dem-center-xy-m", "0,0", "--swath-m", "600",
+                 "--spacing-m", "50", "--mode", "grid", "--quiet", "--no-render", "--out", str(bad)]) == 2  # fmt: skip
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "pds4.xml" in lines[0] and "outside the map" in lines[0], lines
+    assert not bad.exists() or not any(bad.iterdir())
+
+
+# ---------------------------------------------------------------------------------------
+# Bad input
+# ---------------------------------------------------------------------------------------
+
+
+def test_an_unsupported_driver_is_one_line_naming_it(tmp_path):
+    path = tmp_path / "dem.png"
+    with rasterio.open(path, "w", driver="PNG", width=8, height=8, count=1, dtype="uint8") as dataset:
+        dataset.write(np.ones((8, 8), dtype=np.uint8), 1)
+    with pytest.raises(TerrainError, match="dem.png is a PNG raster"):
+        read_geotiff(path)
+
+
+@pytest.mark.parametrize("variant", ["cog", "isis3", "zstd-predictor3"])
+def test_truncated_variants_are_one_line_naming_the_file(files, tmp_path, variant):
+    data = files[variant].read_bytes()
+    cut = tmp_path / f"cut{files[variant].suffix}"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(TerrainError) as error:
+        terrain_from_geotiff(cut, **SWATH)
+    assert cut.name in str(error.value) and "\n" not in str(error.value)
+
+
+def test_isis3_and_pds4_projections_read_as_the_moons(files):
+    assert read_projection(files["pds4"]) == MOON_SOUTH_POLAR_STEREOGRAPHIC
+    assert read_projection(files["isis3"]) == MOON_SOUTH_POLAR_STEREOGRAPHIC
+
+
+def test_a_crs_in_degrees_or_unknown_to_proj_is_refused_with_one_line(tmp_path):
+    from terrains.base import Projection
+
+    lonlat = tmp_path / "lonlat.tif"
+    transform = rasterio.transform.from_origin(40.0, -85.0, 0.01, 0.01)
+    with rasterio.open(lonlat, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
+                       crs="IAU_2015:30100", transform=transform) as dataset:  # fmt: skip
+        dataset.write(np.ones((20, 20), dtype=np.float32), 1)
+    with pytest.raises(TerrainError, match="lonlat.tif is in geographic coordinates"):
+        read_geotiff(lonlat)
+    # An EPSG code no register holds: metres still drive, but no latitude can be placed.
+    unknown = tmp_path / "unknown.tif"
+    write_geotiff(
+        unknown, Raster(np.zeros((40, 40)), 0.0, 0.0, 10.0, 10.0), projection=Projection("x", epsg=32000)
+    )
+    assert terrain_from_geotiff(unknown, swath_m=200.0, spacing_m=50.0).projection.epsg == 32000
+    with pytest.raises(TerrainError) as error:
+        terrain_from_geotiff(unknown, swath_m=200.0, spacing_m=50.0, dem_center_lat_lon="-89,0")
+    assert "unknown.tif" in str(error.value) and "\n" not in str(error.value)
