@@ -28,6 +28,11 @@ Rows (each: reference time, ours, and the ratio reference / ours):
 - ``memory``: peak resident memory of a physics run on lunar-6km at true scale (in a
   fresh process; a run of a few samples, since memory does not grow with the sample count
   beyond the logs), against the 2 GiB target.
+- ``dem window``: peak resident memory of building a terrain from a 3 km swath of a
+  20,000 × 20,000 float32 DEM (5 m pixels, deflate with the floating-point predictor,
+  tiled, the Moon's south polar stereographic), written here with GDAL, centred with
+  ``dem_center_xy_m`` (in a fresh process), against 1 GiB: the file's 1.5 GiB of pixels
+  are never all in memory (`bench_dem_window`).
 
     python scripts/bench.py                  # the full table (about 7 minutes on 2 cores)
     python scripts/bench.py --smoke          # a few seconds of each, for CI
@@ -418,6 +423,59 @@ def bench_memory(samples: int, seed_samples: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def bench_dem_window(side: int) -> dict[str, Any]:
+    """Peak RSS of a swath read from a ``side`` x ``side`` float32 DEM (the ``dem window`` row).
+
+    The DEM is written block by block (so writing it does not hold it either) into a
+    temporary folder, then read by a fresh process that builds the terrain of a 3 km swath
+    at 250 m around a point and prints its peak RSS; the folder is removed afterwards.
+    """
+    import tempfile
+
+    import rasterio
+    from rasterio.transform import from_origin
+    from rasterio.windows import Window
+
+    pixel_m, block = 5.0, 512
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "large_dem.tif"
+        left, top = 20_000.0, 20_000.0 + side * pixel_m
+        started = time.perf_counter()
+        with rasterio.open(
+            path, "w", driver="GTiff", width=side, height=side, count=1, dtype="float32",
+            crs="IAU_2015:30135", transform=from_origin(left, top, pixel_m, pixel_m), nodata=-9999.0,
+            tiled=True, blockxsize=block, blockysize=block, compress="deflate", predictor=3, BIGTIFF="IF_SAFER",
+        ) as dataset:  # fmt: skip
+            columns = np.arange(side, dtype=np.float64)
+            for row in range(0, side, block):
+                rows = np.arange(row, min(row + block, side), dtype=np.float64)[:, None]
+                heights = 300.0 * np.sin(columns / 700.0) * np.cos(rows / 900.0) + 0.01 * (rows - columns)
+                dataset.write(heights.astype(np.float32), 1, window=Window(0, row, side, len(rows)))
+        write_s = time.perf_counter() - started
+        centre = f"{left + side * pixel_m * 0.37},{top - side * pixel_m * 0.61}"
+        code = (
+            "import resource; from terrains.geotiff import terrain_from_geotiff; "
+            f"t = terrain_from_geotiff({str(path)!r}, dem_center_xy_m={centre!r}, swath_m=3000.0, spacing_m=250.0); "
+            "assert t.grid_shape == (13, 13), t.grid_shape; "
+            # VmHWM: this process image's own peak (ru_maxrss can keep the parent's across
+            # the fork and exec, and the parent has just held blocks of the DEM).
+            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
+            "print(int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        )
+        started = time.perf_counter()
+        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=HERE.parent)
+        read_s = time.perf_counter() - started
+        if result.returncode != 0:
+            raise RuntimeError(f"the windowed DEM read failed: {result.stderr[-2000:]}")
+        file_mib = path.stat().st_size / 2**20
+    peak_mib = int(result.stdout.strip().splitlines()[-1]) / 1024.0  # KiB
+    return {
+        "name": f"dem window: 3 km swath of a {side:,} x {side:,} float32 DEM (deflate, predictor 3, tiled)",
+        "reference_s": None, "ours_s": read_s, "ratio": None, "peak_rss_mib": peak_mib, "target_mib": 1024,
+        "pixels_mib": side * side * 4 / 2**20, "file_mib": file_mib, "write_s": write_s,
+    }  # fmt: skip
+
+
 def bench_terrain_build(name: str) -> dict[str, Any]:
     """Wall time to build a generated terrain (the crater and its field), against 10 s."""
     from rover_sim.registry import make_terrain
@@ -578,6 +636,7 @@ def main(argv: list[str] | None = None) -> int:
     show(campaign_estimate(iterations, passes, scale=10_000 / iterations, overhead_s=overhead))
     show(bench_memory(samples=3, seed_samples=2) if smoke else bench_memory(samples=14, seed_samples=10))
     show(bench_terrain_build("lunar-3km" if smoke else "lunar-6km"))
+    show(bench_dem_window(4000 if smoke else 20_000))
     for row in bench_environment(episodes=1 if smoke else 10, samples=15 if smoke else 60):
         show(row)
     show(bench_live(pairs=1 if smoke else 5, samples=4 if smoke else 20))
