@@ -688,15 +688,25 @@ def _read(
     nodata: float | None,
     band: int,
     bounds_m: tuple[float, float, float, float] | None = None,
+    onto: _Band | None = None,
 ) -> _Band:
     """`read_geotiff`'s raster, `read_projection`'s projection and the CRS's body from
     one opening; with ``bounds_m`` (x_min, x_max, y_min, y_max), only the pixels around
-    them (`terrains.rasters.pixel_window`)."""
+    them (`terrains.rasters.pixel_window`). With ``onto`` (the DEM, for a science map),
+    a raster in another CRS is first reprojected into the DEM's (`_warped_onto`)."""
     _check_read_options(scale, offset, nodata, band)
     path = _existing_file(path)
-    with open_raster(path) as dataset:
-        # First, so that a raster in degrees is refused for that, whatever else is wrong.
-        projection = _file_projection(dataset, path)
+    with contextlib.ExitStack() as stack:
+        opened = stack.enter_context(open_raster(path))
+        dataset = opened
+        warped = _warped_onto(opened, path, onto, nodata)
+        if warped is not None:
+            dataset = stack.enter_context(warped)
+            projection = onto.projection  # type: ignore[union-attr]
+            nodata = None  # the warp leaves NaN where there is no data
+        else:
+            # First, so that a raster in degrees is refused for that, whatever else is wrong.
+            projection = _file_projection(dataset, path)
         if bounds_m is None:  # a header may declare any size: refuse before anything else
             check_size(path, dataset.height, dataset.width, str(dataset.dtypes[0]))
         info = raster_info(dataset, path)
@@ -715,9 +725,9 @@ def _read(
                 f"the map ({_extent_text(info)})"
             )
         stored = read_window(dataset, info, path, band=int(band), window=window)
-        file_scale = float(dataset.scales[int(band)]) if info.bands > band else 1.0
-        file_offset = float(dataset.offsets[int(band)]) if info.bands > band else 0.0
-        file_nodata = dataset.nodatavals[int(band)]
+        file_scale = float(opened.scales[int(band)]) if info.bands > band else 1.0
+        file_offset = float(opened.offsets[int(band)]) if info.bands > band else 0.0
+        file_nodata = None if warped is not None else dataset.nodatavals[int(band)]
         crs_wkt = info.crs_wkt
     body = body_of_crs(crs_wkt)
     if not (math.isfinite(file_scale) and file_scale != 0 and math.isfinite(file_offset)):
@@ -752,6 +762,56 @@ def _read(
     except TerrainError as error:
         raise TerrainError(f"{path}: {error}") from None
     return _Band(raster, projection, body, info)
+
+
+#: How a science map in another CRS is brought onto the DEM's: GDAL's bilinear warp,
+#: nodata pixels left out of each weighted mean (gdalwarp -r bilinear), at the resolution
+#: GDAL suggests for the map in the DEM's CRS (about its own), so the default grid
+#: spacing is still the map's pixel size.
+SCIENCE_RESAMPLING = "bilinear"
+
+
+def _warped_onto(dataset: object, path: Path, onto: _Band | None, nodata: float | None) -> object | None:
+    """A WarpedVRT of ``dataset`` in the CRS of ``onto`` (the DEM) when the two CRSs differ
+    (or this one is in degrees); None when no warp is needed or possible (either states no
+    CRS: the rasters then share the one that is stated, `_shared_projection`).
+
+    Raises:
+        TerrainError: the two CRSs are on different bodies.
+    """
+    crs = dataset.crs  # type: ignore[attr-defined]
+    if onto is None or onto.info.crs_wkt is None or crs is None:
+        return None
+    if not crs.is_geographic:
+        mine = _file_projection(dataset, path)
+        if mine is None or mine.kind != "projected" or onto.projection is None:
+            return None
+        if onto.projection.same_definition(mine):
+            return None
+    body, dem_body = body_of_crs(crs.to_wkt()), onto.body
+    if body is not None and dem_body is not None and body != dem_body:
+        raise TerrainError(
+            f"{path} maps {body.capitalize()} and the DEM maps {dem_body.capitalize()}: a science map cannot "
+            "be reprojected onto a DEM of another body"
+        )
+    from rasterio.crs import CRS
+    from rasterio.enums import Resampling
+    from rasterio.vrt import WarpedVRT
+
+    source_nodata = nodata if nodata is not None else dataset.nodatavals[0]  # type: ignore[attr-defined]
+    try:
+        return WarpedVRT(
+            dataset,
+            crs=CRS.from_wkt(onto.info.crs_wkt),
+            resampling=getattr(Resampling, SCIENCE_RESAMPLING),
+            dtype="float64",
+            src_nodata=source_nodata,
+            nodata=float("nan"),
+        )
+    except Exception as error:  # noqa: BLE001 - GDAL's refusal, on one line
+        raise TerrainError(
+            f"{path} cannot be reprojected onto the DEM's CRS ({type(error).__name__}: {' '.join(str(error).split())})"
+        ) from None
 
 
 def _extent_text(info: RasterInfo) -> str:
@@ -1083,6 +1143,7 @@ def terrain_from_geotiff(
             nodata=science_nodata,
             band=0,
             bounds_m=bounds_m,
+            onto=dem,
         )
         science = science_band.raster
         labels = (f"DEM {dem_path}", f"science {science_path}")

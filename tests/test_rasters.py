@@ -318,3 +318,51 @@ def test_a_crs_in_degrees_or_unknown_to_proj_is_refused_with_one_line(tmp_path):
     with pytest.raises(TerrainError) as error:
         terrain_from_geotiff(unknown, swath_m=200.0, spacing_m=50.0, dem_center_lat_lon="-89,0")
     assert "unknown.tif" in str(error.value) and "\n" not in str(error.value)
+
+
+# ---------------------------------------------------------------------------------------
+# A science map in another CRS
+# ---------------------------------------------------------------------------------------
+
+MOON_LON_LAT = "+proj=longlat +R=1737400 +no_defs"  # IAU_2015:30100's sphere, degrees
+
+
+def _lon_lat_science(path: Path, *, west: float, north: float, crs: str = MOON_LON_LAT) -> None:
+    """A science map in longitude and latitude, 0.005 deg pixels: the field is
+    latitude + 0.1 longitude (degrees), linear, so a bilinear warp keeps it to rounding."""
+    cols, rows = 300, 60
+    lon = west + 0.005 * (np.arange(cols) + 0.5)
+    lat = north - 0.005 * (np.arange(rows) + 0.5)
+    field = (lat[:, None] + 0.1 * lon[None, :]).astype(np.float64)
+    transform = rasterio.transform.from_origin(west, north, 0.005, 0.005)
+    with rasterio.open(path, "w", driver="GTiff", width=cols, height=rows, count=1, dtype="float64",
+                       crs=crs, transform=transform, nodata=-9999.0) as dataset:  # fmt: skip
+        dataset.write(field, 1)
+
+
+def test_a_science_map_in_degrees_is_warped_bilinearly_onto_the_dems_crs(files, tmp_path):
+    science = tmp_path / "lamp_lonlat.tif"
+    _lon_lat_science(science, west=44.0, north=-87.25)
+    terrain = terrain_from_geotiff(files["reference"], science, **SWATH)
+    assert terrain.projection == MOON_SOUTH_POLAR_STEREOGRAPHIC  # the DEM's
+    world = terrain.grid_xy_m + terrain.origin_world_m
+    lon, lat = rasterio.warp.transform(MOON, MOON_LON_LAT, world[:, 0], world[:, 1])
+    expected = np.asarray(lat) + 0.1 * np.asarray(lon)
+    # GDAL's warper approximates the transform to 1/8 pixel (0.0006 deg of a field
+    # whose gradient is about 1 per degree); bilinear is exact on a linear field.
+    assert np.max(np.abs(terrain.truth - expected)) < 1e-3
+    assert terrain.num_cells == terrain_from_geotiff(files["reference"], **SWATH).num_cells
+    assert not list(tmp_path.glob("*.aux.xml"))
+
+
+def test_a_science_map_elsewhere_or_on_another_body_is_one_line(files, tmp_path):
+    far = tmp_path / "far.tif"
+    _lon_lat_science(far, west=-120.0, north=-80.0)
+    with pytest.raises(TerrainError, match="do not overlap"):
+        terrain_from_geotiff(files["reference"], far, **SWATH)
+    mars = tmp_path / "mars.tif"
+    _lon_lat_science(mars, west=44.0, north=-87.25, crs="IAU_2015:49900")
+    with pytest.raises(TerrainError) as error:
+        terrain_from_geotiff(files["reference"], mars, **SWATH)
+    message = str(error.value)
+    assert "mars.tif maps Mars and the DEM maps Moon" in message and "\n" not in message
