@@ -330,7 +330,7 @@ MOON_LON_LAT = "+proj=longlat +R=1737400 +no_defs"  # IAU_2015:30100's sphere, d
 def _lon_lat_science(path: Path, *, west: float, north: float, crs: str = MOON_LON_LAT) -> None:
     """A science map in longitude and latitude, 0.005 deg pixels: the field is
     latitude + 0.1 longitude (degrees), linear, so a bilinear warp keeps it to rounding."""
-    cols, rows = 300, 60
+    cols, rows = 400, 60
     lon = west + 0.005 * (np.arange(cols) + 0.5)
     lat = north - 0.005 * (np.arange(rows) + 0.5)
     field = (lat[:, None] + 0.1 * lon[None, :]).astype(np.float64)
@@ -351,7 +351,7 @@ def test_a_science_map_in_degrees_is_warped_bilinearly_onto_the_dems_crs(files, 
     # GDAL's warper approximates the transform to 1/8 pixel (0.0006 deg of a field
     # whose gradient is about 1 per degree); bilinear is exact on a linear field.
     assert np.max(np.abs(terrain.truth - expected)) < 1e-3
-    assert terrain.num_cells == terrain_from_geotiff(files["reference"], **SWATH).num_cells
+    assert terrain.num_cells == 169  # the map covers the swath: every cell has a value
     assert not list(tmp_path.glob("*.aux.xml"))
 
 
