@@ -299,6 +299,7 @@ def write_geotiff(
     nodata: float | None = None,
     scale_tags: bool = True,
     projection: Projection | None = None,
+    cog: bool = False,
 ) -> None:
     """Write a raster as a single-band, north-up, PixelIsArea GeoTIFF.
 
@@ -317,6 +318,8 @@ def write_geotiff(
         projection: the map projection of the raster's coordinates, written as GeoKeys:
             its EPSG code, or a user-defined CRS as GDAL reads one. None writes only
             "projected, in metres", as for a local frame.
+        cog: write a cloud-optimised GeoTIFF through GDAL (`_write_cog`: tiled, deflate
+            with a predictor, overviews) rather than this module's plain striped file.
     Raises:
         TerrainError: bad options, or values that do not fit the stored type.
     """
@@ -367,6 +370,18 @@ def write_geotiff(
 
     rows, _ = raster.shape
     north_m = raster.y0_m + raster.dy_m * (rows - 1)
+    if cog:
+        _write_cog(
+            path,
+            data,
+            left_m=raster.x0_m - raster.dx_m / 2,
+            top_m=north_m + raster.dy_m / 2,
+            pixel_m=(raster.dx_m, raster.dy_m),
+            nodata=nodata,
+            scale_offset=(scale, offset) if scale_tags and (scale != 1.0 or offset != 0.0) else None,
+            projection=projection,
+        )
+        return
     # PixelIsArea: the tiepoint is the north-west corner of pixel (0, 0), half a pixel
     # beyond the first node in x and y.
     tiepoint = (0.0, 0.0, 0.0, raster.x0_m - raster.dx_m / 2, north_m + raster.dy_m / 2, 0.0)
@@ -393,6 +408,73 @@ def write_geotiff(
 
     with atomic_path(path) as temporary:
         tifffile.imwrite(temporary, data, photometric="minisblack", metadata=None, extratags=extratags)
+
+
+#: The exports' cloud-optimised GeoTIFF layout (GDAL's COG driver,
+#: https://gdal.org/drivers/raster/cog.html): deflate with the predictor that suits the
+#: sample type (2 for integers, 3 for floats), 512-pixel tiles, overviews, and GeoKeys in
+#: GeoTIFF 1.1 as this module's own writer writes them.
+COG_OPTIONS = {"COMPRESS": "DEFLATE", "PREDICTOR": "YES", "GEOTIFF_VERSION": "1.1"}
+#: GDAL's CRS for "projected, in metres, projection unstated" (a local frame).
+LOCAL_METRES_WKT = 'LOCAL_CS["unnamed",UNIT["metre",1]]'
+
+
+def _write_cog(
+    path: Path,
+    data: np.ndarray,
+    *,
+    left_m: float,
+    top_m: float,
+    pixel_m: tuple[float, float],
+    nodata: float | None,
+    scale_offset: tuple[float, float] | None,
+    projection: Projection | None,
+) -> None:
+    """Write ``data`` (rows, cols; north row first, stored type) as a COG through GDAL.
+
+    The CRS is the projection's register code where it has one (``IAU_2015:30135``,
+    an EPSG code), which GDAL writes as the same GeoKeys `write_geotiff` does; a local
+    frame is GDAL's local CRS in metres; any other projection is written by this
+    module's GeoKeys first and GDAL copies the CRS it reads from them.
+    """
+    import rasterio
+    import rasterio.shutil
+    from rasterio.crs import CRS
+    from rasterio.transform import from_origin
+
+    from terrains.rasters import GDAL_SETTINGS
+
+    transform = from_origin(left_m, top_m, pixel_m[0], pixel_m[1])
+    if projection is None or projection.kind == "unknown":
+        crs = CRS.from_wkt(LOCAL_METRES_WKT)
+    elif projection.authority_code is not None:
+        crs = CRS.from_user_input(projection.authority_code)
+    elif projection.epsg is not None:
+        crs = CRS.from_epsg(projection.epsg)
+    else:
+        crs = None
+    with atomic_path(path) as temporary, rasterio.Env(**GDAL_SETTINGS):
+        if crs is None:  # GDAL takes the CRS from this module's own GeoKeys
+            with atomic_path(path, suffix=".plain.tif") as plain:
+                write_geotiff(plain, _raster_of(data, left_m, top_m, pixel_m), dtype=data.dtype,
+                              nodata=nodata, scale_tags=False, projection=projection)  # fmt: skip
+                with rasterio.open(plain) as source:
+                    crs = source.crs
+                plain.unlink()
+        with rasterio.open(
+            temporary, "w", driver="COG", width=data.shape[1], height=data.shape[0], count=1,
+            dtype=data.dtype, crs=crs, transform=transform, nodata=nodata, **COG_OPTIONS,
+        ) as dataset:  # fmt: skip
+            if scale_offset is not None:
+                dataset.scales, dataset.offsets = (scale_offset[0],), (scale_offset[1],)
+            dataset.write(data, 1)
+
+
+def _raster_of(data: np.ndarray, left_m: float, top_m: float, pixel_m: tuple[float, float]) -> Raster:
+    """The stored ``data`` (north row first) as a south-first `Raster` of pixel centres."""
+    rows = data.shape[0]
+    values = data[::-1].astype(np.float64)
+    return Raster(values, left_m + pixel_m[0] / 2, top_m - pixel_m[1] * (rows - 0.5), *pixel_m)
 
 
 GeoKeyValue = int | float | str
@@ -540,7 +622,8 @@ def write_raster_pair(
     With ``original_conventions`` the DEM is int16 half-metres with nodata 32767, as the
     original Shoemaker DEM, plus GDAL's scale tag (metres = stored * 0.5) unless
     ``scale_tags`` is False (the original had none); otherwise float32 metres. The
-    science raster is float32 with nodata -9999 either way. Both carry ``projection``:
+    science raster is float32 with nodata -9999 either way. Both are cloud-optimised
+    GeoTIFFs written by GDAL (`COG_OPTIONS`), and both carry ``projection``:
     by default the Moon's south polar stereographic, whose grid the rasters'
     coordinates are in (for the generated crater, `terrains.lunar`, they are).
 
@@ -559,10 +642,16 @@ def write_raster_pair(
             nodata=ORIGINAL_DEM_NODATA,
             scale_tags=scale_tags,
             projection=projection,
+            cog=True,
         )
     else:
         write_geotiff(
-            dem_path, elevation, dtype="float32", nodata=ORIGINAL_SCIENCE_NODATA, projection=projection
+            dem_path,
+            elevation,
+            dtype="float32",
+            nodata=ORIGINAL_SCIENCE_NODATA,
+            projection=projection,
+            cog=True,
         )
     write_geotiff(
         science_path,
@@ -570,6 +659,7 @@ def write_raster_pair(
         dtype=ORIGINAL_SCIENCE_DTYPE,
         nodata=ORIGINAL_SCIENCE_NODATA,
         projection=projection,
+        cog=True,
     )
     return dem_path, science_path
 
@@ -951,6 +1041,8 @@ def _projection(keys: dict[int, object], path: Path) -> Projection | None:
     epsg = int(pcs) if isinstance(pcs, int) and pcs not in (0, USER_DEFINED) else None
     transform = int(transform) if isinstance(transform, int) else None
     name = _text(keys.get(PCS_CITATION_GEO_KEY)) or _text(keys.get(GT_CITATION_GEO_KEY))
+    if name == "unnamed" and _names_no_projection(keys):
+        name = None  # GDAL's citation for a local frame it was given no name for
     geographic = keys.get(GEOGRAPHIC_TYPE_GEO_KEY)
     # Angles are degrees unless GeogAngularUnits says radians.
     to_degrees = math.degrees(1.0) if keys.get(GEOG_ANGULAR_UNITS_GEO_KEY) == ANGULAR_RADIAN else 1.0
@@ -992,6 +1084,13 @@ def _projection(keys: dict[int, object], path: Path) -> Projection | None:
         if projection.same_definition(known):
             return dataclasses.replace(projection, authority_code=known.authority_code)
     return projection
+
+
+def _names_no_projection(keys: dict[int, object]) -> bool:
+    """True when the GeoKeys name no projected CRS and no coordinate transformation."""
+    return (
+        keys.get(PROJECTED_CS_TYPE_GEO_KEY) in (None, USER_DEFINED) and PROJ_COORD_TRANS_GEO_KEY not in keys
+    )
 
 
 def _text(value: object) -> str | None:

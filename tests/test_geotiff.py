@@ -364,7 +364,9 @@ def test_terrain_export_writes_the_moons_south_polar_stereographic_and_reads_it_
         assert keys[2048] == keys[2050] == keys[2056] == 32767  # GCS, datum, ellipsoid
         assert keys[2057] == keys[2058] == 1_737_400.0  # the IAU 2015 Moon sphere
         assert keys[2054] == 9102 and keys[2061] == 0.0  # degrees; prime meridian at 0
-        assert keys[3073] == keys[1026] == "Moon (2015) - Sphere / Ocentric / South Polar"
+        # GTCitation names the CRS; GDAL's writer (the export is a COG that GDAL writes)
+        # leaves out the optional PCSCitation, which must agree where present.
+        assert keys[1026] == keys.get(3073, keys[1026]) == "Moon (2015) - Sphere / Ocentric / South Polar"
         assert keys[2049].startswith("GCS Name = Moon (2015) - Sphere / Ocentric|")
         assert "Datum = Moon (2015) - Sphere|" in keys[2049]
 

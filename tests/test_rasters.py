@@ -366,3 +366,34 @@ def test_a_science_map_elsewhere_or_on_another_body_is_one_line(files, tmp_path)
         terrain_from_geotiff(files["reference"], mars, **SWATH)
     message = str(error.value)
     assert "mars.tif maps Mars and the DEM maps Moon" in message and "\n" not in message
+
+
+# ---------------------------------------------------------------------------------------
+# Exports
+# ---------------------------------------------------------------------------------------
+
+
+def test_terrain_export_is_a_cog_that_gdal_reads_with_its_crs_and_that_round_trips(tmp_path):
+    from rasterio.crs import CRS
+
+    from terrains.lunar import lunar_3km
+
+    assert main(["terrain", "export", "lunar-3km", "--out", str(tmp_path)]) == 0
+    dem, science = tmp_path / "lunar-3km_dem.tif", tmp_path / "lunar-3km_science.tif"
+    for path in (dem, science):
+        with rasterio.open(path) as dataset:
+            # GDAL's own verdict on the layout: tiled, compressed, overviews first-class.
+            assert dataset.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+            assert dataset.profile["tiled"] and dataset.compression.name == "deflate"
+            if max(dataset.shape) > 512:  # above one tile, GDAL adds overviews (the DEM: 801 x 801)
+                assert dataset.overviews(1)
+            transform = rasterio.warp.transform(dataset.crs, CRS.from_user_input(MOON), [1.0], [2.0])
+            assert np.allclose(transform, ([1.0], [2.0]), atol=1e-6)  # the Moon's south polar stereographic
+        assert body_of_crs(dataset.crs.to_wkt()) == "moon"
+        assert read_projection(path) == MOON_SOUTH_POLAR_STEREOGRAPHIC
+    generated = lunar_3km()
+    back = terrain_from_geotiff(dem, science, swath_m=3000.0, spacing_m=250.0)
+    assert np.array_equal(back.grid_xy_m, generated.grid_xy_m)
+    assert np.allclose(back.truth, generated.truth, rtol=1e-6, atol=0)
+    assert np.max(np.abs(back.elevation.values - generated.elevation.values)) <= 0.25 + 1e-9
+    assert back.gravity_m_s2 == generated.gravity_m_s2
