@@ -1,30 +1,32 @@
-"""GeoTIFF rasters in and out, and terrains built from a DEM and a science GeoTIFF.
+"""Rasters in and out, and terrains built from a DEM and a science map.
 
-Files are north-up (file row 0 is the northern edge) and georeferenced the usual way: a
-ModelPixelScaleTag and a ModelTiepointTag, with a GeoKeyDirectoryTag saying whether the
-tiepoint names a pixel's corner (PixelIsArea, GDAL's default and what `write_geotiff`
-writes) or its centre (PixelIsPoint). Nodata and scale/offset follow GDAL's private tags:
-GDAL_NODATA (42113, ASCII, in stored units) and GDAL_METADATA (42112, XML items with roles
-"scale" and "offset"; physical = stored * scale + offset).
+Reading goes through GDAL (`terrains.rasters`): any GeoTIFF GDAL reads (every compression
+and predictor, tiled, striped, BigTIFF, COG), ISIS3 cubes, PDS4 and PDS3 products. GDAL
+gives the pixels, nodata, scale and offset (physical = stored * scale + offset) and the
+geotransform; a PixelIsPoint GeoTIFF's tiepoint is a node, a PixelIsArea one (GDAL's
+default and what `write_geotiff` writes) a pixel's corner, as GDAL reads them.
 
 Rasters in memory (`terrains.base.Raster`) hold node values south-first; a pixel's node is
-its centre, so a PixelIsArea tiepoint at a corner maps to a node half a pixel inside.
+its centre, half a pixel inside its corner.
 
 The paper's original data used these conventions: a 5 m Shoemaker DEM stored as int16
 half-metres with nodata 32767 and no scale tag (read it with ``scale=0.5``), and a 250 m
-LAMP on/off-ratio map as float32 with nodata -9999. `terrains.lunar.write_crater_geotiffs` writes the
-generated crater the same way.
+LAMP on/off-ratio map as float32 with nodata -9999. `terrains.lunar.write_crater_geotiffs`
+writes the generated crater the same way.
 
-Map projection. The GeoKey directory (34735, with its doubles in 34736 and text in 34737)
-says what the map coordinates are. `write_geotiff` writes a `terrains.base.Projection` as
-GeoTIFF 1.1 keys the way GDAL reads a user-defined projected CRS (or an EPSG code when the
-projection has one); `write_raster_pair`, and so ``rover-sim terrain export``, writes the
-Moon's south polar stereographic (`terrains.base.MOON_SOUTH_POLAR_STEREOGRAPHIC`, PROJ's
-IAU_2015:30135) unless told otherwise. `read_projection` reads the keys back, and
-`terrain_from_geotiff` puts them on the terrain as ``terrain.projection``. A raster in
-geographic coordinates (latitude and longitude in degrees) or in map units other than
-metres is refused with a message saying how to reproject it; a raster without GeoKeys
-still reads, with no projection (None).
+Map projection. A GeoTIFF's GeoKey directory (34735, with its doubles in 34736 and text in
+34737) says what the map coordinates are; `read_projection` reads it into a
+`terrains.base.Projection` key for key, by hand (`_geo_keys_of` says why), and takes an
+ISIS3 or PDS4 product's from GDAL's CRS. `write_geotiff` writes a Projection as GeoTIFF 1.1
+keys the way GDAL reads a user-defined projected CRS (or an EPSG code when the projection
+has one); `write_raster_pair`, and so ``rover-sim terrain export``, writes cloud-optimised
+GeoTIFFs through GDAL in the Moon's south polar stereographic
+(`terrains.base.MOON_SOUTH_POLAR_STEREOGRAPHIC`, PROJ's IAU_2015:30135) unless told
+otherwise. `terrain_from_geotiff` puts the projection on the terrain as
+``terrain.projection``. A DEM in geographic coordinates (latitude and longitude in
+degrees) or in map units other than metres is refused with a message saying how to
+reproject it; a science map in another CRS is warped onto the DEM's; a raster without a
+CRS still reads, with no projection (None).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import dataclasses
 import logging
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -455,12 +458,12 @@ def _write_cog(
         crs = None
     with atomic_path(path) as temporary, rasterio.Env(**GDAL_SETTINGS):
         if crs is None:  # GDAL takes the CRS from this module's own GeoKeys
-            with atomic_path(path, suffix=".plain.tif") as plain:
+            with tempfile.TemporaryDirectory() as folder:
+                plain = Path(folder) / "keys.tif"
                 write_geotiff(plain, _raster_of(data, left_m, top_m, pixel_m), dtype=data.dtype,
                               nodata=nodata, scale_tags=False, projection=projection)  # fmt: skip
                 with rasterio.open(plain) as source:
                     crs = source.crs
-                plain.unlink()
         with rasterio.open(
             temporary, "w", driver="COG", width=data.shape[1], height=data.shape[0], count=1,
             dtype=data.dtype, crs=crs, transform=transform, nodata=nodata, **COG_OPTIONS,

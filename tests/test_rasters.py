@@ -262,6 +262,14 @@ def test_a_swath_centre_on_the_command_line_and_bad_input_exits_2_writing_nothin
                  "--out", str(out)]) == 0  # fmt: skip
     document = json.loads((out / "metrics.json").read_text())
     assert document["projection"]["authority_code"] == "IAU_2015:30135"
+    # The same point as a latitude and longitude (a negative latitude needs the = form).
+    lon, lat = rasterio.warp.transform(MOON, MOON_LON_LAT, [LEFT_M + 555.0], [TOP_M - 455.0])
+    by_lat_lon = tmp_path / "by-lat-lon"
+    assert main(["run", "--dem", str(files["pds4"]), f"--dem-center-lat-lon={lat[0]!r},{lon[0]!r}",
+                 "--swath-m", "600", "--spacing-m", "50", "--mode", "grid", "--seed-samples", "2",
+                 "--samples", "4", "--quiet", "--no-render", "--out", str(by_lat_lon)]) == 0  # fmt: skip
+    again = json.loads((by_lat_lon / "metrics.json").read_text())
+    assert [s["planned_xy"] for s in again["samples"]] == [s["planned_xy"] for s in document["samples"]]
     bad = tmp_path / "bad"
     capsys.readouterr()
     assert main(["run", "--dem", str(files["pds4"]), "--dem-center-xy-m", "0,0", "--swath-m", "600",
@@ -397,3 +405,26 @@ def test_terrain_export_is_a_cog_that_gdal_reads_with_its_crs_and_that_round_tri
     assert np.allclose(back.truth, generated.truth, rtol=1e-6, atol=0)
     assert np.max(np.abs(back.elevation.values - generated.elevation.values)) <= 0.25 + 1e-9
     assert back.gravity_m_s2 == generated.gravity_m_s2
+
+
+def test_a_cog_of_a_user_defined_projection_keeps_its_crs_for_gdal(tmp_path):
+    from terrains.base import Projection
+
+    mars = Projection(
+        name="Mars north polar",
+        method="polar_stereographic",
+        geographic_name="Mars (2015) - Sphere / Ocentric",
+        semi_major_axis_m=3_396_190.0,
+        semi_minor_axis_m=3_396_190.0,
+        parameters=(("latitude_of_natural_origin_deg", 90.0), ("longitude_of_natural_origin_deg", 0.0)),
+    )
+    path = tmp_path / "mars.tif"
+    raster = Raster(np.arange(30 * 40, dtype=np.float64).reshape(30, 40), 5.0, 5.0, 10.0, 10.0)
+    write_geotiff(path, raster, projection=mars, cog=True)
+    with rasterio.open(path) as dataset:
+        assert dataset.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
+        definition = dataset.crs.to_dict()
+    assert (definition["proj"], definition["lat_0"], definition["R"]) == ("stere", 90, 3_396_190)
+    assert np.array_equal(read_geotiff(path).values, raster.values)
+    assert terrain_from_geotiff(path, swath_m=100.0, spacing_m=25.0).gravity_m_s2 == 3.71
+    assert [p.name for p in tmp_path.iterdir()] == ["mars.tif"]  # no temporary left behind
