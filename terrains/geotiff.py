@@ -64,6 +64,7 @@ from terrains.rasters import (
     pixel_window,
     projection_of_crs,
     raster_info,
+    read_gaps,
     read_window,
 )
 
@@ -818,6 +819,7 @@ def _read(
                 f"the map ({_extent_text(info)})"
             )
         stored = read_window(dataset, info, path, band=int(band), window=window)
+        masked = None if warped is not None else read_gaps(dataset, path, band=int(band), window=window)
         file_scale = float(opened.scales[int(band)]) if info.bands > band else 1.0
         file_offset = float(opened.offsets[int(band)]) if info.bands > band else 0.0
         file_nodata = None if warped is not None else dataset.nodatavals[int(band)]
@@ -833,6 +835,8 @@ def _read(
     gaps = ~np.isfinite(stored) if stored.dtype.kind == "f" else np.zeros(stored.shape, dtype=bool)
     if nodata is not None:
         gaps |= _matches_nodata(stored, float(nodata))
+    if masked is not None:
+        gaps |= masked
     values = stored.astype(np.float64) * scale + offset
     values[gaps] = np.nan
     if gaps.all():

@@ -38,6 +38,7 @@ __all__ = [
     "open_raster",
     "projection_of_crs",
     "raster_info",
+    "read_gaps",
     "read_window",
 ]
 
@@ -202,6 +203,30 @@ def check_size(path: Path, rows: int, cols: int, dtype: str) -> None:
             f"{MAX_RASTER_BYTES / 2**30:.0f} GiB (give a swath centre, --dem-center-xy-m or "
             "--dem-center-lat-lon, to read only a window, or crop it first, e.g. with gdal_translate -srcwin)"
         )
+
+
+def read_gaps(dataset: Any, path: Path, *, band: int, window: tuple[int, int, int, int]) -> np.ndarray | None:
+    """(rows, cols) bool, True where GDAL's mask band for ``band`` says a pixel has no
+    data, for masks that are more than the nodata value: a GeoTIFF's internal mask or
+    alpha band, and the ISIS3 driver's mask of NULL and the four saturation special
+    pixels (https://gdal.org/drivers/raster/isis3.html), which a single nodata value
+    cannot state. None when the mask is "all valid" or only the nodata value, which the
+    caller compares itself (so that a nodata override applies).
+    """
+    from rasterio.enums import MaskFlags
+    from rasterio.windows import Window
+
+    flags = set(dataset.mask_flag_enums[band])
+    if MaskFlags.all_valid in flags or flags == {MaskFlags.nodata}:
+        return None
+    row_off, col_off, rows, cols = window
+    try:
+        mask = dataset.read_masks(band + 1, window=Window(col_off, row_off, cols, rows))
+    except Exception as error:  # noqa: BLE001 - a corrupt mask block: GDAL's error, on one line
+        raise TerrainError(
+            f"{path}: its mask cannot be read ({type(error).__name__}: {_one_line(error)})"
+        ) from None
+    return np.asarray(mask) == 0
 
 
 def read_window(

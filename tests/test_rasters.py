@@ -428,3 +428,30 @@ def test_a_cog_of_a_user_defined_projection_keeps_its_crs_for_gdal(tmp_path):
     assert np.array_equal(read_geotiff(path).values, raster.values)
     assert terrain_from_geotiff(path, swath_m=100.0, spacing_m=25.0).gravity_m_s2 == 3.71
     assert [p.name for p in tmp_path.iterdir()] == ["mars.tif"]  # no temporary left behind
+
+
+def test_gdal_masks_beyond_nodata_are_gaps_isis3_special_pixels_and_internal_masks(tmp_path):
+    transform = rasterio.transform.from_origin(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
+    data = np.full((20, 20), 100, dtype=np.int16)
+    # ISIS3's 16-bit special pixels: NULL -32768, LRS -32767, LIS -32766, HIS -32765,
+    # HRS -32764 (ISIS's SpecialPixel definitions); GDAL's nodata is only NULL.
+    data[1, 1:6] = [-32768, -32767, -32766, -32765, -32764]
+    cube = tmp_path / "specials.cub"
+    with rasterio.open(cube, "w", driver="ISIS3", width=20, height=20, count=1, dtype="int16", crs=MOON,
+                       transform=transform, nodata=-32768) as dataset:  # fmt: skip
+        dataset.write(data, 1)
+    values = read_geotiff(cube).values[::-1]  # north row first again
+    assert np.isnan(values[1, 1:6]).all() and np.isnan(values).sum() == 5
+
+    masked = tmp_path / "masked.tif"
+    with rasterio.Env(GDAL_TIFF_INTERNAL_MASK=True), rasterio.open(
+        masked, "w", driver="GTiff", width=20, height=20, count=1, dtype="int16", crs=MOON,
+        transform=transform,
+    ) as dataset:  # fmt: skip
+        dataset.write(np.full((20, 20), 100, dtype=np.int16), 1)
+        mask = np.full((20, 20), 255, dtype=np.uint8)
+        mask[3, 4] = mask[10, 11] = 0
+        dataset.write_mask(mask)
+    values = read_geotiff(masked).values[::-1]
+    assert np.isnan(values[3, 4]) and np.isnan(values[10, 11]) and np.isnan(values).sum() == 2
+    assert [p.name for p in sorted(tmp_path.iterdir())] == ["masked.tif", "specials.cub"]
