@@ -417,7 +417,8 @@ def write_geotiff(
 #: The exports' cloud-optimised GeoTIFF layout (GDAL's COG driver,
 #: https://gdal.org/drivers/raster/cog.html): deflate with the predictor that suits the
 #: sample type (2 for integers, 3 for floats), 512-pixel tiles, overviews, and GeoKeys in
-#: GeoTIFF 1.1 as this module's own writer writes them.
+#: GeoTIFF 1.1 as this module's own writer writes them (less the optional PCSCitationGeoKey;
+#: GTCitationGeoKey names the CRS).
 COG_OPTIONS = {"COMPRESS": "DEFLATE", "PREDICTOR": "YES", "GEOTIFF_VERSION": "1.1"}
 #: GDAL's CRS for "projected, in metres, projection unstated" (a local frame).
 LOCAL_METRES_WKT = 'LOCAL_CS["unnamed",UNIT["metre",1]]'
@@ -442,7 +443,6 @@ def _write_cog(
     module's GeoKeys first and GDAL copies the CRS it reads from them.
     """
     import rasterio
-    import rasterio.shutil
     from rasterio.crs import CRS
     from rasterio.transform import from_origin
 
@@ -804,7 +804,7 @@ def _read(
         if bounds_m is None:  # a header may declare any size: refuse before anything else
             check_size(path, dataset.height, dataset.width, str(dataset.dtypes[0]))
         info = raster_info(dataset, path)
-        if info.dtype == "bool" or np.dtype(info.dtype).kind not in "iuf":
+        if info.dtype not in np.sctypeDict or np.dtype(info.dtype).kind not in "iuf":  # bool, complex_int16
             raise TerrainError(
                 f"{path} holds {info.dtype} samples; only integer and float rasters are supported"
             )

@@ -455,3 +455,13 @@ def test_gdal_masks_beyond_nodata_are_gaps_isis3_special_pixels_and_internal_mas
     values = read_geotiff(masked).values[::-1]
     assert np.isnan(values[3, 4]) and np.isnan(values[10, 11]) and np.isnan(values).sum() == 2
     assert [p.name for p in sorted(tmp_path.iterdir())] == ["masked.tif", "specials.cub"]
+
+
+def test_a_gdal_complex_integer_raster_is_refused_by_type(tmp_path):
+    path = tmp_path / "cint16.tif"
+    transform = rasterio.transform.from_origin(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
+    with rasterio.open(path, "w", driver="GTiff", width=8, height=8, count=1, dtype="complex_int16",
+                       crs=MOON, transform=transform) as dataset:  # fmt: skip
+        dataset.write(np.ones((8, 8), dtype=np.complex64), 1)
+    with pytest.raises(TerrainError, match="cint16.tif holds complex_int16 samples"):
+        read_geotiff(path)
