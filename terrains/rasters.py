@@ -102,6 +102,16 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
+def _gdal_says(error: BaseException) -> str:
+    """GDAL's own words for ``error``, on one line: rasterio raises "Read failed. See
+    previous exception for details." with GDAL's error as its cause."""
+    cause = error.__cause__ or error.__context__
+    if cause is not None and "previous exception" in str(error):
+        error = cause
+    message = error.args[-1] if type(error).__name__.startswith("CPLE_") and error.args else error
+    return f"{type(error).__name__}: {_one_line(message)}"
+
+
 @contextlib.contextmanager
 def open_raster(path: Path) -> Iterator[Any]:
     """The open rasterio dataset of ``path``, under `GDAL_SETTINGS`. Whatever GDAL reports
@@ -114,9 +124,7 @@ def open_raster(path: Path) -> Iterator[Any]:
         try:
             dataset = rasterio.open(path)
         except Exception as error:  # noqa: BLE001 - GDAL reports corrupt files in many ways
-            raise TerrainError(
-                f"{path} is not a readable raster ({type(error).__name__}: {_one_line(error)})"
-            ) from None
+            raise TerrainError(f"{path} is not a readable raster ({_gdal_says(error)})") from None
         with dataset:
             if dataset.driver not in SUPPORTED_DRIVERS:
                 raise TerrainError(
@@ -223,9 +231,7 @@ def read_gaps(dataset: Any, path: Path, *, band: int, window: tuple[int, int, in
     try:
         mask = dataset.read_masks(band + 1, window=Window(col_off, row_off, cols, rows))
     except Exception as error:  # noqa: BLE001 - a corrupt mask block: GDAL's error, on one line
-        raise TerrainError(
-            f"{path}: its mask cannot be read ({type(error).__name__}: {_one_line(error)})"
-        ) from None
+        raise TerrainError(f"{path}: its mask cannot be read ({_gdal_says(error)})") from None
     return np.asarray(mask) == 0
 
 
@@ -256,9 +262,7 @@ def read_window(
         with rasterio.Env(**GDAL_SETTINGS):
             return np.asarray(dataset.read(band + 1, window=Window(col_off, row_off, cols, rows)))
     except Exception as error:  # noqa: BLE001 - a corrupt block: GDAL's error, on one line
-        raise TerrainError(
-            f"{path}: its pixels cannot be read ({type(error).__name__}: {_one_line(error)})"
-        ) from None
+        raise TerrainError(f"{path}: its pixels cannot be read ({_gdal_says(error)})") from None
 
 
 # ---------------------------------------------------------------------------------------

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 import rasterio
 import rasterio.warp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from rover_sim.cli import main
 from terrains.base import MOON_SOUTH_POLAR_STEREOGRAPHIC, Raster, TerrainError
@@ -465,3 +467,46 @@ def test_a_gdal_complex_integer_raster_is_refused_by_type(tmp_path):
         dataset.write(np.ones((8, 8), dtype=np.complex64), 1)
     with pytest.raises(TerrainError, match="cint16.tif holds complex_int16 samples"):
         read_geotiff(path)
+
+
+@pytest.fixture(scope="module")
+def planetary_bytes(files) -> dict[str, bytes]:
+    return {name: files[name].read_bytes() for name in ("isis3", "cog")}
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    name=st.sampled_from(["isis3", "cog"]),
+    edits=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=12),
+    cut=st.one_of(st.none(), st.integers(0, 10**6)),
+)
+def test_mutated_cubes_and_cogs_load_or_are_one_line_user_errors(
+    tmp_path_factory, planetary_bytes, name, edits, cut
+):
+    data = bytearray(planetary_bytes[name])
+    for position, value in edits:
+        data[position % len(data)] = value
+    if cut is not None:
+        data = data[: cut % (len(data) + 1)]
+    path = tmp_path_factory.mktemp("fuzz") / f"mutated-{name}"
+    path.write_bytes(bytes(data))
+    try:
+        terrain_from_geotiff(path, **SWATH)
+    except TerrainError as error:
+        assert "\n" not in str(error) and path.name in str(error)
+
+
+def test_a_mutated_pds4_label_loads_or_is_one_line(files, tmp_path):
+    label = files["pds4"].read_text()
+    for i, (old, new) in enumerate(
+        [("<", ""), ("Pixel_Scale", "Pixel"), ("Float", "Bogus"), ("metre", "furlong")]
+    ):
+        folder = tmp_path / str(i)
+        folder.mkdir()
+        (folder / files["pds4"].name).write_text(label.replace(old, new, 3))
+        data_file = files["pds4"].with_suffix(".img")
+        (folder / data_file.name).write_bytes(data_file.read_bytes())
+        try:
+            terrain_from_geotiff(folder / files["pds4"].name, **SWATH)
+        except TerrainError as error:
+            assert "\n" not in str(error) and "pds4.xml" in str(error)
