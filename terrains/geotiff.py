@@ -792,6 +792,12 @@ def _read(
     path = _existing_file(path)
     with contextlib.ExitStack() as stack:
         opened = stack.enter_context(open_raster(path))
+        pages = opened.subdatasets if opened.driver == "GTiff" else []
+        if band >= opened.count and opened.count == 1 and band < len(pages):
+            # A multi-page TIFF: GDAL makes each page a subdataset (GTIFF_DIR:n:file,
+            # https://gdal.org/drivers/raster/gtiff.html#subdatasets); page n is band n.
+            opened = stack.enter_context(open_raster(pages[band]))
+            band = 0
         dataset = opened
         warped = _warped_onto(opened, path, onto, nodata)
         if warped is not None:

@@ -510,3 +510,24 @@ def test_a_mutated_pds4_label_loads_or_is_one_line(files, tmp_path):
             terrain_from_geotiff(folder / files["pds4"].name, **SWATH)
         except TerrainError as error:
             assert "\n" not in str(error) and "pds4.xml" in str(error)
+
+
+def test_the_pages_of_a_multi_page_tiff_are_its_bands(tmp_path):
+    import tifffile
+
+    directory = (1, 1, 0, 2, 1024, 0, 1, 1, 1025, 0, 1, 1)
+    tags = [
+        (34735, "H", len(directory), directory, True),
+        (33550, "d", 3, (10.0, 10.0, 0.0), True),
+        (33922, "d", 6, (0, 0, 0, 1000.0, 2000.0, 0), True),
+    ]
+    path = tmp_path / "pages.tif"
+    with tifffile.TiffWriter(path) as writer:
+        for band in range(3):
+            writer.write(np.full((5, 6), float(band), np.float32), photometric="minisblack", metadata=None,
+                         extratags=tags)  # fmt: skip
+    for band in range(3):
+        raster = read_geotiff(path, band=band)
+        assert np.all(raster.values == band) and raster.x0_m == 1005.0
+    with pytest.raises(TerrainError, match="band 3 does not exist"):
+        read_geotiff(path, band=3)
