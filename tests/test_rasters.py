@@ -121,20 +121,31 @@ def test_every_variant_reads_as_the_uncompressed_terrain_bit_for_bit(files, vari
     assert np.isnan(read_geotiff(files[variant]).values).sum() == 3
 
 
-@pytest.mark.parametrize("variant", ["zstd-predictor3", "cog", "isis3", "pds4"])
-def test_a_grid_run_on_a_variant_matches_the_uncompressed_one(files, tmp_path, variant):
-    documents = {}
-    for name in ("reference", variant):
-        out = tmp_path / name
-        status = main(["run", "--dem", str(files[name]), "--swath-m", "600", "--spacing-m", "50",
-                       "--mode", "grid", "--samples", "12", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
-        assert status == 0
-        documents[name] = json.loads((out / "metrics.json").read_text())
-    reference, other = documents["reference"], documents[variant]
-    assert other["projection"]["authority_code"] == reference["projection"]["authority_code"]
-    for key in ("samples", "rms_history", "final_rms"):
-        if key in reference:
-            assert other[key] == reference[key], key
+#: metrics.json fields that name the file or time the run, so differ between equal runs.
+NOT_COMPARED = {"terrain", "terrain_options", "wall_seconds", "fit_seconds", "predict_seconds", "numerics"}
+
+
+def _grid_run(path: Path, out: Path) -> dict:
+    status = main(["run", "--dem", str(path), "--swath-m", "600", "--spacing-m", "50", "--mode", "grid",
+                   "--samples", "12", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
+    assert status == 0
+    document = json.loads((out / "metrics.json").read_text())
+    return _without_timings({k: v for k, v in document.items() if k not in NOT_COMPARED})
+
+
+@pytest.fixture(scope="module")
+def reference_grid_run(files, tmp_path_factory) -> dict:
+    return _grid_run(files["reference"], tmp_path_factory.mktemp("reference-run"))
+
+
+@pytest.mark.parametrize("variant", [v[0] for v in VARIANTS])
+def test_a_grid_run_on_each_variant_matches_the_uncompressed_one(
+    files, reference_grid_run, tmp_path, variant
+):
+    document = _grid_run(files[variant], tmp_path)
+    assert document["projection"]["authority_code"] == "IAU_2015:30135"
+    assert len(document["samples"]) == 12
+    assert document == reference_grid_run
 
 
 def test_a_physics_run_on_the_cog_matches_the_uncompressed_one(files, tmp_path):
@@ -145,9 +156,12 @@ def test_a_physics_run_on_the_cog_matches_the_uncompressed_one(files, tmp_path):
                        "--mode", "physics", "--seed-samples", "2", "--samples", "3", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
         assert status == 0
         results[name] = json.loads((out / "metrics.json").read_text())
-    for key in ("samples", "final_rms"):
-        if key in results["reference"]:
-            assert _without_timings(results["cog"][key]) == _without_timings(results["reference"][key]), key
+    reference, cog = (
+        _without_timings({k: v for k, v in results[name].items() if k not in NOT_COMPARED})
+        for name in ("reference", "cog")
+    )
+    assert cog["mode"] == "physics" and len(cog["samples"]) == 3
+    assert cog == reference
 
 
 def _without_timings(value):
