@@ -157,14 +157,14 @@ class RunConfig:
         campaign_note="the `terrains` list",
     )
     dem: str | None = option(
-        help="GeoTIFF elevation raster to drive on (replaces --terrain)",
+        help="DEM to drive on: GeoTIFF/COG, ISIS3 cube, PDS4 or PDS3 label, read by GDAL (replaces --terrain)",
         flag="--dem",
         group="world",
         metavar="PATH",
         campaign=None,
     )
     science: str | None = option(
-        help="GeoTIFF science raster (default: the elevation is the field)",
+        help="science map, any format --dem reads, in any CRS (default: the elevation is the field)",
         flag="--science",
         group="world",
         metavar="PATH",
@@ -444,7 +444,7 @@ class RunConfig:
     body: str | None = option(
         help="the body the terrain lies on, which sets gravity: "
         + ", ".join(f"{name} {value:g}" for name, value in GRAVITY_M_S2.items())
-        + " m/s² (default: the terrain's own; a GeoTIFF's is the Moon's)",
+        + " m/s² (default: the terrain's own; a DEM's is its CRS's body, else the Moon's)",
         flag="--body",
         choices=tuple(GRAVITY_M_S2),
         group="physics",
