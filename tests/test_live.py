@@ -255,7 +255,11 @@ def test_an_environment_serves_its_episodes_on_one_port(tmp_path):
     got: list[client.Received] = []
     reader = threading.Thread(target=lambda: got.append(asyncio.run(_two_episodes(task._live.url))))
     reader.start()
-    time.sleep(1.0)  # the client subscribes
+    waited = 0.0
+    while not task._live.has_subscribers() and waited < 60:  # the topics are advertised from the start
+        time.sleep(0.05)
+        waited += 0.05
+    assert task._live.has_subscribers()
     try:
         for seed in (0, 1):
             task.reset(seed)

@@ -283,8 +283,10 @@ class ExploreTask:
                 "live serves each episode's log as it is written, so it needs the log: give the environment an out folder"
             )
         from rover_sim.records.live import LiveAddress, LiveServer
+        from rover_sim.records.recorder import advertise_log_topics
 
         server = LiveServer(LiveAddress.parse(self.config.live), name="rover-sim environment")
+        advertise_log_topics(server)  # a client can subscribe before the first reset
         print(f"rover-sim: serving the episodes live on {server.url}", file=sys.stderr)
         return server
 

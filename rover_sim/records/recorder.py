@@ -63,7 +63,7 @@ from rover_sim.records.schemas import (
     WORLD_FRAME,
 )
 
-__all__ = ["Lattice", "McapRecorder", "ns_from_s"]
+__all__ = ["Lattice", "McapRecorder", "advertise_log_topics", "ns_from_s", "schema_bytes"]
 
 # -- small value helpers ---------------------------------------------------------------------
 
@@ -71,6 +71,18 @@ __all__ = ["Lattice", "McapRecorder", "ns_from_s"]
 def ns_from_s(seconds: float) -> int:
     """Seconds as integer nanoseconds (MCAP log time)."""
     return int(round(seconds * 1e9))
+
+
+def schema_bytes(schema_name: str) -> bytes:
+    """The JSON Schema of ``schema_name`` as the log (and a live stream) carries it."""
+    return json.dumps(SCHEMAS[schema_name], separators=(",", ":")).encode()
+
+
+def advertise_log_topics(live: LiveServer) -> None:
+    """Advertise on ``live`` the topics every run's log has (`TOPIC_SCHEMAS`), before any
+    run starts, so that a client can subscribe to them ahead of the first message."""
+    for topic, schema_name in TOPIC_SCHEMAS.items():
+        live.channel(topic, schema_name, "jsonschema", schema_bytes(schema_name))
 
 
 def _stamp(time_ns: int) -> dict[str, int]:
@@ -623,7 +635,7 @@ class McapRecorder(EpisodeCallback):
     def _channel(self, topic: str, schema_name: str) -> int:
         if topic in self._channel_ids:
             return self._channel_ids[topic]
-        text = json.dumps(SCHEMAS[schema_name], separators=(",", ":")).encode()
+        text = schema_bytes(schema_name)
         if schema_name not in self._schema_ids:
             self._schema_ids[schema_name] = self._writer.register_schema(schema_name, "jsonschema", text)
         self._channel_ids[topic] = self._writer.register_channel(topic, "json", self._schema_ids[schema_name])
