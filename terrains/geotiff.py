@@ -444,11 +444,13 @@ def _write_cog(
     """
     import rasterio
     from rasterio.crs import CRS
-    from rasterio.transform import from_origin
+    from rasterio.transform import Affine
 
     from terrains.rasters import GDAL_SETTINGS
 
-    transform = from_origin(left_m, top_m, pixel_m[0], pixel_m[1])
+    # A north-up geotransform (rasterio's from_origin, written out: that helper trips
+    # a deprecation inside rasterio's own arithmetic).
+    transform = Affine(pixel_m[0], 0.0, left_m, 0.0, -pixel_m[1], top_m)
     if projection is None or projection.kind == "unknown":
         crs = CRS.from_wkt(LOCAL_METRES_WKT)
     elif projection.authority_code is not None:

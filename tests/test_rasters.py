@@ -47,6 +47,12 @@ VARIANTS = [
 ]
 
 
+def _north_up(left: float, top: float, x_size: float, y_size: float):
+    """A north-up geotransform, as rasterio's from_origin (which trips a deprecation inside
+    rasterio's own arithmetic)."""
+    return rasterio.transform.Affine(x_size, 0.0, left, 0.0, -y_size, top)
+
+
 def _surface() -> np.ndarray:
     """(ROWS, COLS) heights in metres, north row first, with three gaps (NaN); whole
     half-metres, so int16 half-metre counts and float32 metres hold them exactly."""
@@ -67,7 +73,7 @@ def _write(path: Path, heights: np.ndarray, dtype: str, driver: str, options: di
     else:
         nodata, scale = -9999.0, 1.0
         data = np.where(gaps, nodata, heights).astype(np.float32)
-    transform = rasterio.transform.from_origin(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
+    transform = _north_up(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
     with rasterio.open(
         path, "w", driver=driver, width=COLS, height=ROWS, count=1, dtype=dtype, crs=MOON,
         transform=transform, nodata=nodata, **options,
@@ -195,7 +201,7 @@ def test_the_body_comes_from_the_crs(crs, body):
 
 def test_a_mars_dem_gets_mars_gravity_and_body_overrides(tmp_path):
     path = tmp_path / "mars.tif"
-    transform = rasterio.transform.from_origin(0.0, 1000.0, 10.0, 10.0)
+    transform = _north_up(0.0, 1000.0, 10.0, 10.0)
     with rasterio.open(path, "w", driver="GTiff", width=60, height=60, count=1, dtype="float32",
                        crs="IAU_2015:49910", transform=transform) as dataset:  # fmt: skip
         dataset.write(np.fromfunction(lambda r, c: r + c, (60, 60), dtype=np.float32), 1)
@@ -300,6 +306,7 @@ def test_a_swath_centre_on_the_command_line_and_bad_input_exits_2_writing_nothin
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.filterwarnings("ignore::rasterio.errors.NotGeoreferencedWarning")  # the PNG written has none
 def test_an_unsupported_driver_is_one_line_naming_it(tmp_path):
     path = tmp_path / "dem.png"
     with rasterio.open(path, "w", driver="PNG", width=8, height=8, count=1, dtype="uint8") as dataset:
@@ -327,7 +334,7 @@ def test_a_crs_in_degrees_or_unknown_to_proj_is_refused_with_one_line(tmp_path):
     from terrains.base import Projection
 
     lonlat = tmp_path / "lonlat.tif"
-    transform = rasterio.transform.from_origin(40.0, -85.0, 0.01, 0.01)
+    transform = _north_up(40.0, -85.0, 0.01, 0.01)
     with rasterio.open(lonlat, "w", driver="GTiff", width=20, height=20, count=1, dtype="float32",
                        crs="IAU_2015:30100", transform=transform) as dataset:  # fmt: skip
         dataset.write(np.ones((20, 20), dtype=np.float32), 1)
@@ -358,7 +365,7 @@ def _lon_lat_science(path: Path, *, west: float, north: float, crs: str = MOON_L
     lon = west + 0.005 * (np.arange(cols) + 0.5)
     lat = north - 0.005 * (np.arange(rows) + 0.5)
     field = (lat[:, None] + 0.1 * lon[None, :]).astype(np.float64)
-    transform = rasterio.transform.from_origin(west, north, 0.005, 0.005)
+    transform = _north_up(west, north, 0.005, 0.005)
     with rasterio.open(path, "w", driver="GTiff", width=cols, height=rows, count=1, dtype="float64",
                        crs=crs, transform=transform, nodata=-9999.0) as dataset:  # fmt: skip
         dataset.write(field, 1)
@@ -447,7 +454,7 @@ def test_a_cog_of_a_user_defined_projection_keeps_its_crs_for_gdal(tmp_path):
 
 
 def test_gdal_masks_beyond_nodata_are_gaps_isis3_special_pixels_and_internal_masks(tmp_path):
-    transform = rasterio.transform.from_origin(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
+    transform = _north_up(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
     data = np.full((20, 20), 100, dtype=np.int16)
     # ISIS3's 16-bit special pixels: NULL -32768, LRS -32767, LIS -32766, HIS -32765,
     # HRS -32764 (ISIS's SpecialPixel definitions); GDAL's nodata is only NULL.
@@ -475,7 +482,7 @@ def test_gdal_masks_beyond_nodata_are_gaps_isis3_special_pixels_and_internal_mas
 
 def test_a_gdal_complex_integer_raster_is_refused_by_type(tmp_path):
     path = tmp_path / "cint16.tif"
-    transform = rasterio.transform.from_origin(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
+    transform = _north_up(LEFT_M, TOP_M, PIXEL_M, PIXEL_M)
     with rasterio.open(path, "w", driver="GTiff", width=8, height=8, count=1, dtype="complex_int16",
                        crs=MOON, transform=transform) as dataset:  # fmt: skip
         dataset.write(np.ones((8, 8), dtype=np.complex64), 1)
