@@ -639,7 +639,7 @@ def main(argv: list[str] | None = None) -> int:
     show(bench_dem_window(4000 if smoke else 20_000))
     for row in bench_environment(episodes=1 if smoke else 10, samples=15 if smoke else 60):
         show(row)
-    show(bench_live(pairs=1 if smoke else 5, samples=4 if smoke else 20))
+    show(bench_live(pairs=1 if smoke else 5, samples=12 if smoke else 20))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
     return 0
