@@ -9,9 +9,19 @@ import pytest
 import tifffile
 
 from terrains import geotiff
-from terrains.base import Raster, TerrainError
+from terrains.base import Projection, Raster, TerrainError
 from terrains.geotiff import read_geotiff, terrain_from_geotiff, write_geotiff
 from terrains.lunar import lunar_3km, write_crater_geotiffs
+
+#: A user-defined projection (no EPSG code): Mars's north polar stereographic on its sphere.
+MARS_NORTH_POLAR = Projection(
+    name="Mars north polar",
+    method="polar_stereographic",
+    geographic_name="Mars (2015) - Sphere / Ocentric",
+    semi_major_axis_m=3_396_190.0,
+    semi_minor_axis_m=3_396_190.0,
+    parameters=(("latitude_of_natural_origin_deg", 90.0), ("longitude_of_natural_origin_deg", 0.0)),
+)
 
 
 def _raster(rows: int = 12, cols: int = 17, *, seed: int = 0, gaps: bool = True) -> Raster:
@@ -434,14 +444,7 @@ def test_projection_as_dict_is_json_and_round_trips_through_any_writer(tmp_path)
     }
     assert (document["semi_major_axis_m"], document["linear_unit"]) == (1_737_400.0, "metre")
     utm = Projection(name="WGS 84 / UTM zone 33N", epsg=32633)
-    mars = Projection(
-        name="Mars north polar",
-        method="polar_stereographic",
-        geographic_name="Mars (2015) - Sphere / Ocentric",
-        semi_major_axis_m=3_396_190.0,
-        semi_minor_axis_m=3_396_190.0,
-        parameters=(("latitude_of_natural_origin_deg", 90.0), ("longitude_of_natural_origin_deg", 0.0)),
-    )
+    mars = MARS_NORTH_POLAR
     for projection in (utm, mars):
         write_geotiff(tmp_path / "p.tif", _raster(), projection=projection)
         assert read_projection(tmp_path / "p.tif") == projection

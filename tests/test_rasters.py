@@ -22,6 +22,7 @@ from rover_sim.cli import main
 from terrains.base import MOON_SOUTH_POLAR_STEREOGRAPHIC, Raster, TerrainError
 from terrains.geotiff import read_geotiff, read_projection, terrain_from_geotiff, write_geotiff
 from terrains.rasters import body_of_crs, map_xy_m_of_lon_lat
+from tests.test_geotiff import MARS_NORTH_POLAR
 
 MOON = "IAU_2015:30135"  # the Moon's south polar stereographic (PROJ's IAU register)
 PIXEL_M = 10.0
@@ -431,16 +432,7 @@ def test_terrain_export_is_a_cog_that_gdal_reads_with_its_crs_and_that_round_tri
 
 
 def test_a_cog_of_a_user_defined_projection_keeps_its_crs_for_gdal(tmp_path):
-    from terrains.base import Projection
-
-    mars = Projection(
-        name="Mars north polar",
-        method="polar_stereographic",
-        geographic_name="Mars (2015) - Sphere / Ocentric",
-        semi_major_axis_m=3_396_190.0,
-        semi_minor_axis_m=3_396_190.0,
-        parameters=(("latitude_of_natural_origin_deg", 90.0), ("longitude_of_natural_origin_deg", 0.0)),
-    )
+    mars = MARS_NORTH_POLAR
     path = tmp_path / "mars.tif"
     raster = Raster(np.arange(30 * 40, dtype=np.float64).reshape(30, 40), 5.0, 5.0, 10.0, 10.0)
     write_geotiff(path, raster, projection=mars, cog=True)

@@ -480,15 +480,11 @@ class Run:
         self._viewer = None
         self._closed = False
         self.live, self._owns_live = self._live_server(config, setup, out)
-        try:
-            if out is not None:  # only once the inputs are known to be good: bad input writes nothing
-                prepare_out_dir(out, overwrite=overwrite)
-        except BaseException:
-            self.close()
-            raise
         callbacks = list(setup.callbacks)
         observers: list[Any] = []
-        try:
+        try:  # anything that fails from here closes what was opened (the live server too)
+            if out is not None:  # only once the inputs are known to be good: bad input writes nothing
+                prepare_out_dir(out, overwrite=overwrite)
             if out is not None and record:
                 from rover_sim.records.recorder import McapRecorder
 
