@@ -155,20 +155,27 @@ def test_a_grid_run_on_each_variant_matches_the_uncompressed_one(
     assert document == reference_grid_run
 
 
-def test_a_physics_run_on_the_cog_matches_the_uncompressed_one(files, tmp_path):
-    results = {}
-    for name in ("reference", "cog"):
-        out = tmp_path / name
-        status = main(["run", "--dem", str(files[name]), "--swath-m", "600", "--spacing-m", "50",
-                       "--mode", "physics", "--seed-samples", "2", "--samples", "3", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
-        assert status == 0
-        results[name] = json.loads((out / "metrics.json").read_text())
-    reference, cog = (
-        _without_timings({k: v for k, v in results[name].items() if k not in NOT_COMPARED})
-        for name in ("reference", "cog")
-    )
-    assert cog["mode"] == "physics" and len(cog["samples"]) == 3
-    assert cog == reference
+def _physics_run(path: Path, out: Path) -> dict:
+    status = main(["run", "--dem", str(path), "--swath-m", "600", "--spacing-m", "50", "--mode", "physics",
+                   "--seed-samples", "2", "--samples", "3", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
+    assert status == 0
+    document = json.loads((out / "metrics.json").read_text())
+    return _without_timings({k: v for k, v in document.items() if k not in NOT_COMPARED})
+
+
+@pytest.fixture(scope="module")
+def reference_physics_run(files, tmp_path_factory) -> dict:
+    return _physics_run(files["reference"], tmp_path_factory.mktemp("reference-physics-run"))
+
+
+@pytest.mark.parametrize("variant", [v[0] for v in VARIANTS])
+def test_a_physics_run_on_each_variant_matches_the_uncompressed_one(
+    files, reference_physics_run, tmp_path, variant
+):
+    document = _physics_run(files[variant], tmp_path)
+    assert document["mode"] == "physics" and len(document["samples"]) == 3
+    assert document["physical_distance_m"][-1] > 0  # the rover drove on the DEM
+    assert document == reference_physics_run
 
 
 def _without_timings(value):
@@ -300,6 +307,69 @@ def test_a_swath_centre_on_the_command_line_and_bad_input_exits_2_writing_nothin
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(lines) == 1 and "pds4.xml" in lines[0] and "outside the map" in lines[0], lines
     assert not bad.exists() or not any(bad.iterdir())
+
+
+def _campaign_file(folder: Path, terrains: str) -> Path:
+    path = folder / "dem-campaign.toml"
+    path.write_text(f"mode = 'grid'\nsamples = 4\nseed_samples = 2\nrender = false\nmodels = ['gp']\n"
+                    f"seeds = [0]\nterrains = {terrains}\n[[strategies]]\nname = 'snake'\n")  # fmt: skip
+    return path
+
+
+def test_a_campaign_runs_a_dem_swath_at_a_latitude_and_longitude_as_the_command_line_does(files, tmp_path):
+    from rover_sim.runs.campaign.spec import load_campaign
+
+    folder = tmp_path / "study"
+    folder.mkdir()
+    (folder / "polar.tif").write_bytes(files["cog"].read_bytes())
+    lon, lat = rasterio.warp.transform(MOON, MOON_LON_LAT, [LEFT_M + 555.0], [TOP_M - 455.0])
+    path = _campaign_file(
+        folder,
+        f"[{{ dem = 'polar.tif', swath_m = 600, spacing_m = 50, dem_center_lat_lon = [{lat[0]!r}, {lon[0]!r}] }}, "
+        f"{{ dem = 'polar.tif', label = 'by-xy', swath_m = 600, spacing_m = 50, "
+        f"dem_center_xy_m = '{LEFT_M + 555.0!r},{TOP_M - 455.0!r}' }}]",
+    )
+    trials = {trial.environment: trial for trial in load_campaign(path)}
+    assert sorted(trials) == ["by-xy", "polar"]  # the label defaults to the file's stem
+    config = trials["polar"].config
+    assert config.dem == str(folder / "polar.tif")  # relative to the campaign file
+    assert config.dem_center_lat_lon == f"{lat[0]!r},{lon[0]!r}"
+    out = tmp_path / "out"
+    assert main(["campaign", str(path), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    single = tmp_path / "single"
+    assert main(["run", "--dem", str(files["cog"]), f"--dem-center-lat-lon={lat[0]!r},{lon[0]!r}",
+                 "--swath-m", "600", "--spacing-m", "50", "--mode", "grid", "--seed-samples", "2",
+                 "--samples", "4", "--strategy", "snake", "--quiet", "--no-render", "--out", str(single)]) == 0  # fmt: skip
+    expected = json.loads((single / "metrics.json").read_text())["samples"]
+    by_lat_lon, by_xy = (
+        json.loads((out / "trials" / trials[environment].id / "metrics.json").read_text())["samples"]
+        for environment in ("polar", "by-xy")
+    )
+    assert by_lat_lon == expected
+    # The map point is the latitude and longitude's to PROJ's round trip (1e-9 m here).
+    assert [(s["cell"], s["planned_xy"]) for s in by_xy] == [(s["cell"], s["planned_xy"]) for s in expected]
+    assert [s["value"] for s in by_xy] == pytest.approx([s["value"] for s in expected], abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("terrains", "fragment"),
+    [
+        ("[{ dem = 'polar.tif', name = 'parabola' }]", "a dem or a name, not both"),
+        ("[{ name = 'parabola', swath_m = 600 }]", "'swath_m' belongs to a DEM's entry"),
+        ("[{ dem = 'polar.tif', dem_center_lat_lon = [-87, 45, 3] }]", "must be two numbers"),
+        ("[{ dem = 'polar.tif', swath_m = 'wide' }]", "'swath_m' must be a number, got 'wide'"),
+        ("[{ dem = 'missing.tif' }]", "missing.tif"),
+        ("[{ dem = 'polar.tif', dem_center_xy_m = '0,0' }]", "outside the map"),
+    ],
+)
+def test_bad_dem_entries_in_a_campaign_are_one_line_errors(files, tmp_path, terrains, fragment):
+    from rover_sim.errors import UserError
+    from rover_sim.runs.campaign.spec import load_campaign
+
+    (tmp_path / "polar.tif").write_bytes(files["cog"].read_bytes())
+    with pytest.raises(UserError) as error:
+        load_campaign(_campaign_file(tmp_path, terrains))
+    assert fragment in str(error.value) and "\n" not in str(error.value)
 
 
 # ---------------------------------------------------------------------------------------

@@ -76,8 +76,9 @@ class OptionSpec:
         choices: the accepted values of a text option.
         group: the ``--help`` group (`GROUPS`).
         campaign: where a campaign file sets it: "top" (a key of the file), "strategy" (a
-            key of each ``[[strategies]]`` entry), or None (the file sets it otherwise,
-            as its ``terrains``, ``models`` and ``seeds`` lists; see ``campaign_note``).
+            key of each ``[[strategies]]`` entry), "terrain" (a key of a DEM's entry in
+            ``terrains``), or None (the file sets it otherwise, as its ``terrains``,
+            ``models`` and ``seeds`` lists; see ``campaign_note``).
         campaign_note: how a campaign sets an option whose ``campaign`` is None.
         physics_only: meaningful in ``--mode physics`` only; set in grid mode it is an error.
         needs: another option that must be set with this one (``dem``).
@@ -161,14 +162,14 @@ class RunConfig:
         flag="--dem",
         group="world",
         metavar="PATH",
-        campaign=None,
+        campaign="terrain",
     )
     science: str | None = option(
         help="science map, any format --dem reads, in any CRS (default: the elevation is the field)",
         flag="--science",
         group="world",
         metavar="PATH",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     dem_scale: float | None = option(
@@ -178,28 +179,28 @@ class RunConfig:
         group="world",
         low=0,
         low_open=True,
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     dem_nodata: float | None = option(
         help="GeoTIFF: the DEM's nodata value (e.g. 32767)",
         flag="--dem-nodata",
         group="world",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     science_scale: float | None = option(
         help="GeoTIFF: scale applied to stored science values",
         flag="--science-scale",
         group="world",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     science_nodata: float | None = option(
         help="GeoTIFF: the science raster's nodata value (e.g. -9999)",
         flag="--science-nodata",
         group="world",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     swath_m: float | None = option(
@@ -207,7 +208,7 @@ class RunConfig:
         flag="--swath-m",
         unit="m",
         group="world",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     spacing_m: float | None = option(
@@ -215,7 +216,7 @@ class RunConfig:
         flag="--spacing-m",
         unit="m",
         group="world",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     dem_center_xy_m: str | None = option(
@@ -224,7 +225,7 @@ class RunConfig:
         unit="m",
         group="world",
         metavar="X,Y",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     dem_center_lat_lon: str | None = option(
@@ -233,7 +234,7 @@ class RunConfig:
         unit="deg",
         group="world",
         metavar="LAT,LON",
-        campaign=None,
+        campaign="terrain",
         needs="dem",
     )
     terrain_options: dict[str, Any] = option(
@@ -780,7 +781,7 @@ def config_from_flags(args: argparse.Namespace, *, config_type: type = RunConfig
 
 
 def campaign_keys(where: str = "top", *, config_type: type = RunConfig) -> dict[str, RunOption]:
-    """The run options a campaign file sets at ``where`` ("top" or "strategy"), by key."""
+    """The run options a campaign file sets at ``where`` ("top", "strategy" or "terrain"), by key."""
     return {o.name: o for o in run_options(config_type) if o.spec.campaign == where}
 
 
@@ -812,6 +813,8 @@ def markdown_table(config_type: type = RunConfig) -> str:
             key = f"`{run_option.name}`"
         elif spec.campaign == "strategy":
             key = f"`{run_option.name}` in `[[strategies]]`"
+        elif spec.campaign == "terrain":
+            key = f"`{run_option.name}` in a DEM's `terrains` entry"
         else:
             key = spec.campaign_note or "—"
         default = "—" if run_option.default in (None, {}) else f"`{run_option.default}`"

@@ -29,6 +29,16 @@ covers terrains as well as starts::
         { name = "lunar-3km", group = "craters", options = { seed = 2, world_scale = 0.05 } },
     ]
 
+A DEM is an entry with ``dem`` in place of ``name``, and the reader's run options as its
+keys (``science``, ``swath_m``, ``spacing_m``, ``dem_center_lat_lon`` or ``dem_center_xy_m``
+as text or as a pair, ``dem_scale`` and the rest; `rover_sim.runs.options.GEOTIFF_OPTIONS`).
+Paths are relative to the campaign file; the label defaults to the file's stem::
+
+    terrains = [
+        { dem = "ldem_80s_20m.tif", label = "shackleton-rim", swath_m = 3000, spacing_m = 250,
+          dem_center_lat_lon = [-89.45, 222.7] },
+    ]
+
 The comparisons the campaign is run to test are named as primary; the report corrects
 their p-values for multiplicity together (Holm) and marks every other test exploratory
 (`rover_sim.records.paired`)::
@@ -166,14 +176,19 @@ def _terrain_entry(
     """(label, terrain name, terrain options, run settings, group) for one entry of ``terrains``."""
     if isinstance(entry, str):
         return entry, entry, {}, {}, entry
-    extra = sorted(set(entry) - TERRAIN_KEYS)
+    dem_keys = campaign_keys("terrain")
+    accepted = TERRAIN_KEYS | set(dem_keys)
+    extra = sorted(set(entry) - accepted)
     if extra:
-        raise UserError(
-            f"{path}: unknown terrain key {extra[0]!r}; accepted: {', '.join(sorted(TERRAIN_KEYS))}"
-        )
+        raise UserError(f"{path}: unknown terrain key {extra[0]!r}; accepted: {', '.join(sorted(accepted))}")
+    if "dem" in entry:
+        return _dem_entry(entry, path, dem_keys)
+    given = sorted(set(entry) & set(dem_keys))
+    if given:
+        raise UserError(f"{path}: terrain key {given[0]!r} belongs to a DEM's entry; give the entry a 'dem'")
     name = entry.get("name")
     if not isinstance(name, str):
-        raise UserError(f"{path}: every terrain table needs a name, got {entry!r}")
+        raise UserError(f"{path}: every terrain table needs a name (or a dem), got {entry!r}")
     options = entry.get("options", {})
     if not isinstance(options, dict):
         raise UserError(f"{path}: terrain {name!r}: 'options' must be a table, got {options!r}")
@@ -192,6 +207,45 @@ def _terrain_entry(
     if not isinstance(group, str) or not group:
         raise UserError(f"{path}: terrain {name!r}: group must be a non-empty string, got {group!r}")
     return label, name, dict(options), settings, group
+
+
+def _dem_entry(
+    entry: dict[str, Any], path: Path, dem_keys: dict[str, Any]
+) -> tuple[str, str, dict[str, Any], dict[str, Any], str]:
+    """`_terrain_entry` for a DEM's entry: the reader's options become the trials' run
+    settings, the files' paths are taken from the campaign file's folder, and a centre
+    given as a pair is the text the command line takes ("LAT,LON", "X,Y")."""
+    if "name" in entry:
+        raise UserError(f"{path}: a terrain entry has a dem or a name, not both; got {entry!r}")
+    where = f"{path}: terrain {entry['dem']!r}"
+    settings: dict[str, Any] = {}
+    for key in sorted(set(entry) & set(dem_keys)):
+        value = entry[key]
+        if key in ("dem_center_lat_lon", "dem_center_xy_m") and isinstance(value, list):
+            if len(value) != 2 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+            ):
+                raise UserError(f"{where}: {key!r} must be two numbers, got {value!r}")
+            value = f"{value[0]!r},{value[1]!r}"
+        value = campaign_value(dem_keys[key], value, where)
+        if key in ("dem", "science"):
+            if not value:
+                raise UserError(f"{where}: {key!r} must name a file, got {value!r}")
+            value = str((path.parent / value).resolve()) if not Path(value).is_absolute() else value
+        settings[key] = value
+    options = entry.get("options", {})
+    if not isinstance(options, dict):
+        raise UserError(f"{where}: 'options' must be a table, got {options!r}")
+    if "noise_variance" in entry:
+        noise = campaign_keys("top")["noise_variance"]
+        settings["noise_variance"] = campaign_value(noise, entry["noise_variance"], where)
+    label = entry.get("label", Path(settings["dem"]).stem)
+    if not isinstance(label, str) or not label:
+        raise UserError(f"{where}: label must be a non-empty string, got {label!r}")
+    group = entry.get("group", label)
+    if not isinstance(group, str) or not group:
+        raise UserError(f"{where}: group must be a non-empty string, got {group!r}")
+    return label, RunConfig.terrain, dict(options), settings, group
 
 
 def _primaries(
@@ -382,7 +436,8 @@ def load_campaign(path: str | Path) -> list[Trial]:
                         seed=seed,
                         model_options=dict(document.get("model_options", {}).get(model, {})),
                         terrain_options={
-                            **document.get("terrain_options", {}).get(terrain, {}),
+                            # a DEM's entry takes no [terrain_options.NAME] table: it has no name
+                            **({} if "dem" in settings else document.get("terrain_options", {}).get(terrain, {})),
                             **terrain_options,
                         },
                         **{**shared, **settings_of_entry, **settings},
