@@ -70,9 +70,8 @@ from terrains.rasters import (
 
 __all__ = [
     "KNOWN_PROJECTIONS",
+    "crs_of_projection",
     "read_geotiff",
-    "lon_lat_from_map_m",
-    "map_m_from_lon_lat",
     "read_projection",
     "write_geotiff",
     "write_raster_pair",
@@ -204,88 +203,6 @@ DEFAULT_MIN_SPACING_M = 250.0  # without a science raster: at least this ...
 DEFAULT_SPACING_DEM_PIXELS = 10  # ... or this many DEM pixels, whichever is larger
 DEFAULT_MAX_SWATH_M = 6000.0  # the paper's largest swath
 DEFAULT_BODY = "moon"  # a DEM whose CRS names no body: the one this simulator is built for
-
-
-# ---------------------------------------------------------------------------------------
-# Longitude and latitude
-# ---------------------------------------------------------------------------------------
-
-
-def _polar_sphere_radius_m(projection: Projection | None) -> float:
-    """The sphere's radius of a south polar stereographic ``projection`` (the Moon's,
-    `MOON_SOUTH_POLAR_STEREOGRAPHIC`, or the same on another sphere) whose longitude and
-    latitude this module converts; TerrainError naming the projection for any other."""
-    if projection is None or projection.kind != "projected":
-        stated = "no CRS" if projection is None else "map coordinates in metres but no named projection"
-        raise TerrainError(
-            f"the DEM states {stated}, so longitude and latitude cannot be placed on it; give x and y in "
-            "the DEM's own metres, or a DEM whose GeoKeys state its projection"
-        )
-    parameters = dict(projection.parameters)
-    expected = {
-        "latitude_of_natural_origin_deg": -90.0,
-        "longitude_of_natural_origin_deg": 0.0,
-        "scale_factor_at_natural_origin": 1.0,
-        "false_easting_m": 0.0,
-        "false_northing_m": 0.0,
-    }
-    radius = projection.semi_major_axis_m
-    if (
-        projection.method != "polar_stereographic"
-        or parameters.keys() != expected.keys()
-        or any(not math.isclose(parameters[k], v, abs_tol=1e-12) for k, v in expected.items())
-        or radius is None
-        or projection.semi_minor_axis_m is None
-        or not math.isclose(radius, projection.semi_minor_axis_m, rel_tol=1e-12)
-        or projection.prime_meridian_deg != 0.0
-    ):
-        named = projection.authority_code or (f"EPSG:{projection.epsg}" if projection.epsg else None)
-        raise TerrainError(
-            f"longitude and latitude convert only to a south polar stereographic map on a sphere "
-            f"({MOON_SOUTH_POLAR_STEREOGRAPHIC.authority_code} and the same on another body); the DEM is in "
-            f"{named or projection.name or projection.method or 'an unnamed projection'!r}: convert the "
-            "points to its x and y in metres first (e.g. with cs2cs or gdaltransform)"
-        )
-    return float(radius)
-
-
-def map_m_from_lon_lat(
-    projection: Projection | None, longitude_deg: np.ndarray, latitude_deg: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Map coordinates (x_m, y_m) in ``projection`` of planetocentric longitudes and
-    latitudes in degrees (east positive), any matching shapes: the south polar
-    stereographic on the projection's sphere (`terrains.lunar.south_polar_stereographic_xy_m`).
-
-    Raises:
-        TerrainError: a projection this cannot convert to (`_polar_sphere_radius_m`).
-    """
-    from terrains.lunar import south_polar_stereographic_xy_m
-
-    radius_m = _polar_sphere_radius_m(projection)
-    x, y = south_polar_stereographic_xy_m(
-        np.asarray(latitude_deg, dtype=np.float64),
-        np.asarray(longitude_deg, dtype=np.float64),
-        radius_m=radius_m,
-    )
-    return np.asarray(x), np.asarray(y)
-
-
-def lon_lat_from_map_m(
-    projection: Projection | None, x_m: np.ndarray, y_m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """The inverse of `map_m_from_lon_lat`: (longitude_deg, latitude_deg), longitude in
-    (-180, 180].
-
-    Raises:
-        TerrainError: as `map_m_from_lon_lat`.
-    """
-    from terrains.lunar import south_polar_stereographic_lat_lon_deg
-
-    radius_m = _polar_sphere_radius_m(projection)
-    latitude, longitude = south_polar_stereographic_lat_lon_deg(
-        np.asarray(x_m, dtype=np.float64), np.asarray(y_m, dtype=np.float64), radius_m=radius_m
-    )
-    return np.asarray(longitude), np.asarray(latitude)
 
 
 # ---------------------------------------------------------------------------------------
@@ -451,22 +368,8 @@ def _write_cog(
     # A north-up geotransform (rasterio's from_origin, written out: that helper trips
     # a deprecation inside rasterio's own arithmetic).
     transform = Affine(pixel_m[0], 0.0, left_m, 0.0, -pixel_m[1], top_m)
-    if projection is None or projection.kind == "unknown":
-        crs = CRS.from_wkt(LOCAL_METRES_WKT)
-    elif projection.authority_code is not None:
-        crs = CRS.from_user_input(projection.authority_code)
-    elif projection.epsg is not None:
-        crs = CRS.from_epsg(projection.epsg)
-    else:
-        crs = None
+    crs = CRS.from_wkt(LOCAL_METRES_WKT) if projection is None else crs_of_projection(projection)
     with atomic_path(path) as temporary, rasterio.Env(**GDAL_SETTINGS):
-        if crs is None:  # GDAL takes the CRS from this module's own GeoKeys
-            with tempfile.TemporaryDirectory() as folder:
-                plain = Path(folder) / "keys.tif"
-                write_geotiff(plain, _raster_of(data, left_m, top_m, pixel_m), dtype=data.dtype,
-                              nodata=nodata, scale_tags=False, projection=projection)  # fmt: skip
-                with rasterio.open(plain) as source:
-                    crs = source.crs
         with rasterio.open(
             temporary, "w", driver="COG", width=data.shape[1], height=data.shape[0], count=1,
             dtype=data.dtype, crs=crs, transform=transform, nodata=nodata, **COG_OPTIONS,
@@ -476,11 +379,31 @@ def _write_cog(
             dataset.write(data, 1)
 
 
-def _raster_of(data: np.ndarray, left_m: float, top_m: float, pixel_m: tuple[float, float]) -> Raster:
-    """The stored ``data`` (north row first) as a south-first `Raster` of pixel centres."""
-    rows = data.shape[0]
-    values = data[::-1].astype(np.float64)
-    return Raster(values, left_m + pixel_m[0] / 2, top_m - pixel_m[1] * (rows - 0.5), *pixel_m)
+def crs_of_projection(projection: Projection) -> object:
+    """GDAL's CRS (a `rasterio.crs.CRS`) of a `Projection`: its register code where it
+    has one (``IAU_2015:30135``, an EPSG code); a local frame ("projected, in metres",
+    kind ``"unknown"``) as GDAL's local CRS in metres; any other projection as GDAL
+    reads it from the GeoKeys `write_geotiff` writes for it.
+
+    Raises:
+        TerrainError: a projection `write_geotiff` cannot state.
+    """
+    import rasterio
+    from rasterio.crs import CRS
+
+    from terrains.rasters import GDAL_SETTINGS
+
+    if projection.kind == "unknown":
+        return CRS.from_wkt(LOCAL_METRES_WKT)
+    if projection.authority_code is not None:
+        return CRS.from_user_input(projection.authority_code)
+    if projection.epsg is not None:
+        return CRS.from_epsg(projection.epsg)
+    with tempfile.TemporaryDirectory() as folder, rasterio.Env(**GDAL_SETTINGS):
+        plain = Path(folder) / "keys.tif"
+        write_geotiff(plain, Raster(np.zeros((2, 2)), 0.0, 0.0, 1.0, 1.0), projection=projection)
+        with rasterio.open(plain) as source:
+            return source.crs
 
 
 GeoKeyValue = int | float | str

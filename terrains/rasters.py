@@ -34,6 +34,7 @@ __all__ = [
     "RasterInfo",
     "body_of_crs",
     "lon_lat_crs_of",
+    "lon_lat_of_map_xy_m",
     "map_xy_m_of_lon_lat",
     "open_raster",
     "projection_of_crs",
@@ -446,3 +447,12 @@ def map_xy_m_of_lon_lat(crs: Any, longitude_deg: float, latitude_deg: float) -> 
 
     xs, ys = transform(lon_lat_crs_of(crs), crs, [float(longitude_deg)], [float(latitude_deg)])
     return float(xs[0]), float(ys[0])
+
+
+def lon_lat_of_map_xy_m(crs: Any, x_m: float, y_m: float) -> tuple[float, float]:
+    """(longitude_deg, latitude_deg) on ``crs``'s body of a map point in ``crs``: the
+    inverse of `map_xy_m_of_lon_lat`, by PROJ."""
+    from rasterio.warp import transform
+
+    longitudes, latitudes = transform(crs, lon_lat_crs_of(crs), [float(x_m)], [float(y_m)])
+    return float(longitudes[0]), float(latitudes[0])

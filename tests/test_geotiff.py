@@ -594,23 +594,24 @@ def test_rasters_without_geo_keys_still_read_with_no_projection(tmp_path):
     assert terrain_from_geotiff(path, spacing_m=250.0).projection is None
 
 
-def test_gdal_places_the_export_on_the_moon_when_rasterio_is_installed(tmp_path):
-    rasterio = pytest.importorskip("rasterio")
-    pyproj = pytest.importorskip("pyproj")
+def test_gdal_and_proj_place_the_export_on_the_moon(tmp_path):
+    import rasterio
+    from rasterio.crs import CRS
+    from rasterio.warp import transform
+
     from rover_sim.cli import main
+    from terrains.rasters import lon_lat_crs_of
 
     assert main(["terrain", "export", "lunar-3km", "--out", str(tmp_path)]) == 0
     with rasterio.open(tmp_path / "lunar-3km_dem.tif") as dataset:
-        crs = pyproj.CRS.from_wkt(dataset.crs.to_wkt())
+        crs = dataset.crs
         assert dataset.scales == (0.5,) and dataset.nodata == 32767
         centre = (
             (dataset.bounds.left + dataset.bounds.right) / 2,
             (dataset.bounds.bottom + dataset.bounds.top) / 2,
         )
-    assert crs.ellipsoid.semi_major_metre == 1_737_400.0 and crs.ellipsoid.inverse_flattening == 0
-    to_moon = pyproj.Transformer.from_crs(crs, "IAU_2015:30135", always_xy=True)
-    assert np.allclose(to_moon.transform(*centre), centre, atol=1e-6)
-    longitude, latitude = pyproj.Transformer.from_crs(crs, crs.geodetic_crs, always_xy=True).transform(
-        *centre
-    )
+    assert crs.to_dict()["R"] == 1_737_400.0  # the Moon's sphere (IAU 2015)
+    xs, ys = transform(crs, CRS.from_user_input("IAU_2015:30135"), [centre[0]], [centre[1]])
+    assert np.allclose((xs[0], ys[0]), centre, atol=1e-6)
+    (longitude,), (latitude,) = transform(crs, lon_lat_crs_of(crs), [centre[0]], [centre[1]])
     assert latitude == pytest.approx(-87.377, abs=1e-3) and longitude == pytest.approx(45.0)

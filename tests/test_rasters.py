@@ -260,10 +260,10 @@ def test_a_swath_at_a_latitude_and_longitude_lands_where_proj_puts_it(files):
     terrain = terrain_from_geotiff(files["cog"], dem_center_lat_lon=f"{lat[0]!r},{lon[0]!r}", **SWATH)
     assert np.allclose(terrain.origin_world_m, middle, atol=1e-6)
     assert map_xy_m_of_lon_lat(crs, lon[0], lat[0]) == pytest.approx(middle, abs=1e-6)
-    # The same, cross-checked by this project's own spherical formulas.
-    from terrains.geotiff import map_m_from_lon_lat
+    # The same, cross-checked by the spherical formula the crater generator is placed by.
+    from terrains.lunar import south_polar_stereographic_xy_m
 
-    x, y = map_m_from_lon_lat(MOON_SOUTH_POLAR_STEREOGRAPHIC, lon[0], lat[0])
+    x, y = south_polar_stereographic_xy_m(lat[0], lon[0])
     assert (float(x), float(y)) == pytest.approx(middle, abs=1e-6)
 
 

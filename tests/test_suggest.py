@@ -385,16 +385,26 @@ def test_lon_lat_on_a_dem_without_a_named_crs_is_an_error(field, tmp_path, capsy
     assert "lon,lat" in message and "no named projection" in message and "x and y" in message
 
 
-def test_lon_lat_on_a_dem_in_a_projection_it_cannot_convert_to_is_an_error(field, tmp_path, capsys):
+def test_lon_lat_on_a_dem_in_a_utm_zone_lands_where_proj_puts_it(field, tmp_path):
     utm = Projection(name="WGS 84 / UTM zone 33N", epsg=32633)
     dem = _dem(tmp_path / "utm.tif", projection=utm)
-    csv = _csv(tmp_path / "ll.csv", [(15.0, 52.0, 1.0)], "lon,lat,value")
-    code = _run(
-        "--dem", str(dem), *LATTICE, "--measurements", str(csv), "--at", "15,52", "--out", str(tmp_path / "o")
-    )
-    message = capsys.readouterr().err
-    assert code == 2 and not (tmp_path / "o").exists()
-    assert "EPSG:32633" in message and "south polar stereographic" in message
+    cells = [(56200.0, 56300.0), (56400.0, 56500.0), (56700.0, 56600.0), (56600.0, 56900.0)]
+    xs, ys = zip(*cells, strict=True)
+    lon, lat = warp_transform(CRS.from_epsg(32633), CRS.from_epsg(4326), list(xs), list(ys))
+    csv = _csv(tmp_path / "ll.csv", [(o, a, float(i)) for i, (o, a) in enumerate(zip(lon, lat, strict=True))],
+               "lon,lat,value")  # fmt: skip
+    out = tmp_path / "o"
+    assert _run("--dem", str(dem), *LATTICE, "--measurements", str(csv), "--at", f"{lon[-1]!r},{lat[-1]!r}",
+                "--seed-samples", "2", "--out", str(out)) == 0  # fmt: skip
+    summary = _summary(out)
+    np.testing.assert_allclose([m["xy_map_m"] for m in summary["accepted"]], cells, rtol=0, atol=1e-6)
+    features = json.loads((out / "suggestions.geojson").read_text())["features"]
+    for feature in features:
+        x, y = feature["geometry"]["coordinates"]
+        back_lon, back_lat = warp_transform(CRS.from_epsg(32633), CRS.from_epsg(4326), [x], [y])
+        assert (feature["properties"]["lon_deg"], feature["properties"]["lat_deg"]) == pytest.approx(
+            (back_lon[0], back_lat[0]), abs=1e-9
+        )
 
 
 def test_rows_all_off_the_swath_are_an_error_that_suspects_the_crs(field, tmp_path, capsys):

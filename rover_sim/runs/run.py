@@ -56,7 +56,16 @@ from rover_sim.sim.soil import make_soil
 from rover_sim.sim.timing import DEFAULT_TIMESTEP_S
 from terrains.base import GRAVITY_M_S2, Terrain
 
-__all__ = ["Run", "RunSetup", "execute", "load_terrain", "metrics_document", "metrics_record", "start_run"]
+__all__ = [
+    "Run",
+    "RunSetup",
+    "execute",
+    "load_terrain",
+    "metrics_document",
+    "metrics_record",
+    "rover_sim_version",
+    "start_run",
+]
 
 
 def load_terrain(config: RunConfig) -> Terrain:
@@ -72,7 +81,8 @@ def load_terrain(config: RunConfig) -> Terrain:
     return make_terrain(config.terrain, **options)
 
 
-def _version() -> str:
+def rover_sim_version() -> str:
+    """The installed rover-sim's version ("unknown" from a source tree that is not installed)."""
     try:
         return metadata.version("rover-sim")
     except metadata.PackageNotFoundError:
@@ -174,7 +184,7 @@ def metrics_record(
         )
     return MetricsDocument(
         schema_version=SCHEMA_VERSION,
-        rover_sim_version=_version(),
+        rover_sim_version=rover_sim_version(),
         terrain=terrain.name,
         terrain_options=config.resolved_terrain_options,
         model=config.model,
@@ -368,7 +378,7 @@ def run_metadata(
     """The run's configuration and software versions, as string records for the MCAP log."""
     import platform
 
-    versions = {"rover-sim": _version(), "python": platform.python_version()}
+    versions = {"rover-sim": rover_sim_version(), "python": platform.python_version()}
     for package in ("numpy", "torch", "gpytorch", "mujoco", "dm-control", "mcap"):
         try:
             versions[package] = metadata.version(package)

@@ -12,7 +12,7 @@ where a run's would be. Feeding it a recorded grid run's samples therefore gives
 run's next waypoint (tests/test_suggest.py holds it to that).
 
 Coordinates: the CSV and ``--at`` are in the DEM's CRS (x, y in metres) or in longitude
-and latitude (degrees), which are converted to it (`terrains.geotiff.map_m_from_lon_lat`).
+and latitude (degrees) on the DEM's body, which PROJ converts to it (`_dem_crs`).
 Inside, positions are the terrain's frame (the DEM's less ``terrain.origin_world_m``), as
 in a run. Outputs are in the DEM's CRS. docs/suggest.md says what is accepted, what is
 rejected and why, and what each output holds.
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,7 +34,7 @@ import numpy as np
 from rover_sim.errors import UserError
 from rover_sim.registry import options_of
 from rover_sim.runs.options import RunConfig
-from terrains.base import Raster, Terrain
+from terrains.base import Projection, Raster, Terrain
 
 __all__ = [
     "COORDINATE_COLUMNS",
@@ -112,14 +113,42 @@ class MeasurementTable:
     rejected: tuple[Rejection, ...]
 
 
+@functools.lru_cache(maxsize=8)
+def _crs_of(projection: Projection) -> Any:
+    from terrains.geotiff import crs_of_projection
+    from terrains.rasters import lon_lat_crs_of
+
+    crs = crs_of_projection(projection)
+    lon_lat_crs_of(crs)  # raises when the CRS states no body to take degrees on
+    return crs
+
+
+def _dem_crs(terrain: Terrain) -> Any:
+    """GDAL's CRS of the DEM (`terrains.geotiff.crs_of_projection`), in which PROJ places
+    longitudes and latitudes on the CRS's own body (`terrains.rasters.map_xy_m_of_lon_lat`).
+
+    Raises:
+        TerrainError: the DEM states no CRS, or one with no body (no ellipsoid).
+    """
+    from terrains.base import TerrainError
+
+    projection = terrain.projection
+    if projection is None or projection.kind == "unknown":
+        stated = "no CRS" if projection is None else "map coordinates in metres but no named projection"
+        raise TerrainError(
+            f"the DEM states {stated}, so longitude and latitude cannot be placed on it; give x and y in "
+            "the DEM's own metres, or a DEM whose CRS states its projection"
+        )
+    return _crs_of(projection)
+
+
 def _map_xy(terrain: Terrain, coordinates: str, first: float, second: float) -> tuple[float, float]:
-    """(x, y) in the DEM's CRS of a pair in ``coordinates`` (lon/lat: degrees)."""
+    """(x, y) in the DEM's CRS of a pair in ``coordinates`` (lon/lat: degrees, by PROJ)."""
     if coordinates == "map":
         return float(first), float(second)
-    from terrains.geotiff import map_m_from_lon_lat
+    from terrains.rasters import map_xy_m_of_lon_lat
 
-    x, y = map_m_from_lon_lat(terrain.projection, np.array(first), np.array(second))
-    return float(x), float(y)
+    return map_xy_m_of_lon_lat(_dem_crs(terrain), first, second)
 
 
 def _geographic_problem(longitude: float, latitude: float) -> str | None:
@@ -218,10 +247,9 @@ def read_measurements(path: str | Path, terrain: Terrain) -> MeasurementTable:
     kind, index, ignored = _header(names, path)
     if kind == "lon_lat":
         from terrains.base import TerrainError
-        from terrains.geotiff import map_m_from_lon_lat
 
         try:
-            map_m_from_lon_lat(terrain.projection, np.zeros(1), np.zeros(1))
+            _dem_crs(terrain)
         except TerrainError as error:  # the DEM's CRS cannot take lon/lat
             raise UserError(f"{path} gives lon,lat: {error}") from None
     columns = (names[index["first"]].strip(), names[index["second"]].strip(), names[index["value"]].strip())
@@ -578,14 +606,15 @@ def _crs_member(terrain: Terrain) -> dict[str, Any] | None:
 
 
 def _lon_lat(terrain: Terrain, xy_map_m: tuple[float, float]) -> tuple[float, float] | None:
+    """(longitude, latitude) in degrees of a point in the DEM's CRS, by PROJ; None where
+    the CRS cannot say (`_dem_crs`)."""
     from terrains.base import TerrainError
-    from terrains.geotiff import lon_lat_from_map_m
+    from terrains.rasters import lon_lat_of_map_xy_m
 
     try:
-        lon, lat = lon_lat_from_map_m(terrain.projection, np.array(xy_map_m[0]), np.array(xy_map_m[1]))
+        return lon_lat_of_map_xy_m(_dem_crs(terrain), *xy_map_m)
     except TerrainError:
         return None
-    return float(lon), float(lat)
 
 
 def geojson_document(result: SuggestResult) -> dict[str, Any]:
@@ -705,7 +734,7 @@ def write_suggestions(result: SuggestResult, out: Path, *, overwrite: bool) -> l
     file atomically; returns the paths written."""
     from rover_sim.files import write_json_atomic, write_npz_atomic
     from rover_sim.records.figures import suggestion_map
-    from rover_sim.runs.run import _version
+    from rover_sim.runs.run import rover_sim_version
     from terrains.geotiff import write_geotiff
 
     prepare_suggest_dir(out, overwrite=overwrite)
@@ -745,6 +774,6 @@ def write_suggestions(result: SuggestResult, out: Path, *, overwrite: bool) -> l
         f"after {len(result.table.accepted)} measurements",
     )
     written.append(out / "map.png")
-    write_json_atomic(out / "suggest.json", suggest_document(result, version=_version()))
+    write_json_atomic(out / "suggest.json", suggest_document(result, version=rover_sim_version()))
     written.append(out / "suggest.json")
     return written

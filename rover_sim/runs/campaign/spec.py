@@ -437,7 +437,11 @@ def load_campaign(path: str | Path) -> list[Trial]:
                         model_options=dict(document.get("model_options", {}).get(model, {})),
                         terrain_options={
                             # a DEM's entry takes no [terrain_options.NAME] table: it has no name
-                            **({} if "dem" in settings else document.get("terrain_options", {}).get(terrain, {})),
+                            **(
+                                {}
+                                if "dem" in settings
+                                else document.get("terrain_options", {}).get(terrain, {})
+                            ),
                             **terrain_options,
                         },
                         **{**shared, **settings_of_entry, **settings},
