@@ -32,7 +32,8 @@ Rows (each: reference time, ours, and the ratio reference / ours):
   20,000 × 20,000 float32 DEM (5 m pixels, deflate with the floating-point predictor,
   tiled, the Moon's south polar stereographic), written here with GDAL, centred with
   ``dem_center_xy_m`` (in a fresh process), against 1 GiB: the file's 1.5 GiB of pixels
-  are never all in memory (`bench_dem_window`).
+  are never all in memory (`bench_dem_window`); and the same without a centre, where the
+  paper's centre of the whole map is found block by block first.
 
     python scripts/bench.py                  # the full table (about 7 minutes on 2 cores)
     python scripts/bench.py --smoke          # a few seconds of each, for CI
@@ -453,27 +454,35 @@ def bench_dem_window(side: int) -> dict[str, Any]:
                 dataset.write(heights.astype(np.float32), 1, window=Window(0, row, side, len(rows)))
         write_s = time.perf_counter() - started
         centre = f"{left + side * pixel_m * 0.37},{top - side * pixel_m * 0.61}"
-        code = (
-            "import resource; from terrains.geotiff import terrain_from_geotiff; "
-            f"t = terrain_from_geotiff({str(path)!r}, dem_center_xy_m={centre!r}, swath_m=3000.0, spacing_m=250.0); "
-            "assert t.grid_shape == (13, 13), t.grid_shape; "
-            # VmHWM: this process image's own peak (ru_maxrss can keep the parent's across
-            # the fork and exec, and the parent has just held blocks of the DEM).
-            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
-            "print(int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
-        )
-        started = time.perf_counter()
-        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=HERE.parent)
-        read_s = time.perf_counter() - started
-        if result.returncode != 0:
-            raise RuntimeError(f"the windowed DEM read failed: {result.stderr[-2000:]}")
+        with_centre_s, with_centre_mib = _peak_of_terrain(path, f"dem_center_xy_m={centre!r}, ")
+        without_centre_s, without_centre_mib = _peak_of_terrain(path, "")
         file_mib = path.stat().st_size / 2**20
-    peak_mib = int(result.stdout.strip().splitlines()[-1]) / 1024.0  # KiB
     return {
         "name": f"dem window: 3 km swath of a {side:,} x {side:,} float32 DEM (deflate, predictor 3, tiled)",
-        "reference_s": None, "ours_s": read_s, "ratio": None, "peak_rss_mib": peak_mib, "target_mib": 1024,
+        "reference_s": None, "ours_s": with_centre_s, "ratio": None, "peak_rss_mib": with_centre_mib,
+        "no_centre_s": without_centre_s, "no_centre_peak_rss_mib": without_centre_mib, "target_mib": 1024,
         "pixels_mib": side * side * 4 / 2**20, "file_mib": file_mib, "write_s": write_s,
     }  # fmt: skip
+
+
+def _peak_of_terrain(path: Path, centre: str) -> tuple[float, float]:
+    """(seconds, peak RSS in MiB) of a fresh process building a 3 km swath at 250 m of the
+    DEM at ``path`` with the keyword text ``centre`` ("" for the paper's centre)."""
+    code = (
+        "import resource; from terrains.geotiff import terrain_from_geotiff; "
+        f"t = terrain_from_geotiff({str(path)!r}, {centre}swath_m=3000.0, spacing_m=250.0); "
+        "assert t.grid_shape == (13, 13), t.grid_shape; "
+        # VmHWM: this process image's own peak (ru_maxrss can keep the parent's across
+        # the fork and exec, and the parent has just held blocks of the DEM).
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
+        "print(int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+    )
+    started = time.perf_counter()
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=HERE.parent)
+    seconds = time.perf_counter() - started
+    if result.returncode != 0:
+        raise RuntimeError(f"the DEM swath read failed: {result.stderr[-2000:]}")
+    return seconds, int(result.stdout.strip().splitlines()[-1]) / 1024.0  # KiB
 
 
 def bench_terrain_build(name: str) -> dict[str, Any]:
@@ -636,7 +645,9 @@ def main(argv: list[str] | None = None) -> int:
     show(campaign_estimate(iterations, passes, scale=10_000 / iterations, overhead_s=overhead))
     show(bench_memory(samples=3, seed_samples=2) if smoke else bench_memory(samples=14, seed_samples=10))
     show(bench_terrain_build("lunar-3km" if smoke else "lunar-6km"))
-    show(bench_dem_window(4000 if smoke else 20_000))
+    # The smoke size is the smallest past WHOLE_READ_MAX_BYTES, so that the centre's block
+    # pass runs too.
+    show(bench_dem_window(9000 if smoke else 20_000))
     for row in bench_environment(episodes=1 if smoke else 10, samples=15 if smoke else 60):
         show(row)
     show(bench_live(pairs=1 if smoke else 5, samples=12 if smoke else 20))

@@ -27,6 +27,8 @@ __all__ = [
     "overlap_extent_m",
     "positive_number",
     "swath_centre_m",
+    "centre_of_valid_nodes",
+    "overlap_of_extents_m",
     "terrain_from_rasters",
 ]
 
@@ -533,8 +535,18 @@ def overlap_extent_m(
     Raises:
         TerrainError: the rasters do not overlap; the message gives both extents.
     """
-    ax0, ax1, ay0, ay1 = a.extent_m
-    bx0, bx1, by0, by1 = b.extent_m
+    return overlap_of_extents_m(a.extent_m, b.extent_m, labels=labels)
+
+
+def overlap_of_extents_m(
+    a: tuple[float, float, float, float],
+    b: tuple[float, float, float, float],
+    *,
+    labels: tuple[str, str] = ("elevation", "science"),
+) -> tuple[float, float, float, float]:
+    """`overlap_extent_m` of two node extents (x_min, x_max, y_min, y_max), metres."""
+    ax0, ax1, ay0, ay1 = a
+    bx0, bx1, by0, by1 = b
     x_min, x_max = max(ax0, bx0), min(ax1, bx1)
     y_min, y_max = max(ay0, by0), min(ay1, by1)
     if x_min > x_max or y_min > y_max:
@@ -563,12 +575,42 @@ def swath_centre_m(
     columns = (x >= x_min) & (x <= x_max)
     rows = (y >= y_min) & (y <= y_max)
     valid = np.isfinite(elevation.values[np.ix_(rows, columns)])
-    count = int(valid.sum())
+    science_grid = (
+        science.x0_m,
+        science.dx_m,
+        science.shape[1],
+        science.y0_m,
+        science.dy_m,
+        science.shape[0],
+    )
+    return centre_of_valid_nodes(
+        x[columns], y[rows], valid.sum(axis=0), valid.sum(axis=1), science_grid, labels=labels
+    )
+
+
+def centre_of_valid_nodes(
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    column_counts: np.ndarray,
+    row_counts: np.ndarray,
+    science_grid: tuple[float, float, int, float, float, int],
+    *,
+    labels: tuple[str, str] = ("elevation", "science"),
+) -> tuple[float, float]:
+    """`swath_centre_m` from counts: the science node nearest the mean position of the
+    DEM nodes with data, given the overlap's node coordinates (``x_m``, ``y_m``) and how
+    many valid nodes each of its columns and rows holds. The counts can be summed block by
+    block (`terrains.geotiff` does for a DEM too large to hold), and give the same centre,
+    bit for bit, as the whole raster's. ``science_grid`` is (x0_m, dx_m, cols, y0_m, dy_m,
+    rows) of the science raster's nodes."""
+    count = int(column_counts.sum())
     if count == 0:
         raise TerrainError(f"the {labels[0]} raster has no data where it overlaps the {labels[1]} raster")
-    mean_x = float(valid.sum(axis=0) @ x[columns]) / count
-    mean_y = float(valid.sum(axis=1) @ y[rows]) / count
-    science_rows, science_cols = science.shape
-    col = int(np.clip(np.round((mean_x - science.x0_m) / science.dx_m), 0, science_cols - 1))
-    row = int(np.clip(np.round((mean_y - science.y0_m) / science.dy_m), 0, science_rows - 1))
-    return float(science.x_m[col]), float(science.y_m[row])
+    mean_x = float(column_counts @ x_m) / count
+    mean_y = float(row_counts @ y_m) / count
+    x0_m, dx_m, science_cols, y0_m, dy_m, science_rows = science_grid
+    col = int(np.clip(np.round((mean_x - x0_m) / dx_m), 0, science_cols - 1))
+    row = int(np.clip(np.round((mean_y - y0_m) / dy_m), 0, science_rows - 1))
+    return float(x0_m + dx_m * np.arange(science_cols)[col]), float(
+        y0_m + dy_m * np.arange(science_rows)[row]
+    )

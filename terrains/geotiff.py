@@ -50,7 +50,9 @@ from terrains.base import (
     Raster,
     Terrain,
     TerrainError,
+    centre_of_valid_nodes,
     overlap_extent_m,
+    overlap_of_extents_m,
     positive_number,
     swath_centre_m,
     terrain_from_rasters,
@@ -756,20 +758,8 @@ def _read(
         file_nodata = None if warped is not None else dataset.nodatavals[int(band)]
         crs_wkt = info.crs_wkt
     body = body_of_crs(crs_wkt)
-    if not (math.isfinite(file_scale) and file_scale != 0 and math.isfinite(file_offset)):
-        raise TerrainError(f"{path}: scale {file_scale!r} / offset {file_offset!r} are not usable")
-    scale = file_scale if scale is None else float(scale)
-    offset = file_offset if offset is None else float(offset)
-    if nodata is None and file_nodata is not None:
-        nodata = float(file_nodata)
-
-    gaps = ~np.isfinite(stored) if stored.dtype.kind == "f" else np.zeros(stored.shape, dtype=bool)
-    if nodata is not None:
-        gaps |= _matches_nodata(stored, float(nodata))
-    if masked is not None:
-        gaps |= masked
-    values = stored.astype(np.float64) * scale + offset
-    values[gaps] = np.nan
+    scale, offset, nodata = _conversion(path, (file_scale, file_offset, file_nodata), scale, offset, nodata)
+    values, gaps = _physical(stored, masked, scale, offset, nodata)
     if gaps.all():
         where = "" if bounds_m is None else " in the swath's window"
         raise TerrainError(
@@ -790,6 +780,128 @@ def _read(
     except TerrainError as error:
         raise TerrainError(f"{path}: {error}") from None
     return _Band(raster, projection, body, info)
+
+
+def _conversion(
+    path: Path,
+    stated: tuple[float, float, float | None],
+    scale: float | None,
+    offset: float | None,
+    nodata: float | None,
+) -> tuple[float, float, float | None]:
+    """(scale, offset, nodata) to apply: the file's ``stated`` ones unless overridden."""
+    file_scale, file_offset, file_nodata = stated
+    if not (math.isfinite(file_scale) and file_scale != 0 and math.isfinite(file_offset)):
+        raise TerrainError(f"{path}: scale {file_scale!r} / offset {file_offset!r} are not usable")
+    scale = file_scale if scale is None else float(scale)
+    offset = file_offset if offset is None else float(offset)
+    if nodata is None and file_nodata is not None:
+        nodata = float(file_nodata)
+    return scale, offset, nodata
+
+
+def _physical(
+    stored: np.ndarray, masked: np.ndarray | None, scale: float, offset: float, nodata: float | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(values, gaps): stored samples in physical units, NaN where there is no data (a
+    non-finite float, the nodata value, GDAL's mask), and where that is."""
+    gaps = ~np.isfinite(stored) if stored.dtype.kind == "f" else np.zeros(stored.shape, dtype=bool)
+    if nodata is not None:
+        gaps |= _matches_nodata(stored, float(nodata))
+    if masked is not None:
+        gaps |= masked
+    values = stored.astype(np.float64) * scale + offset
+    values[gaps] = np.nan
+    return values, gaps
+
+
+#: Without a swath centre, the DEM is read whole when its samples as float64 take at most
+#: this; a larger one has the paper's centre found block by block (`_paper_centre_by_blocks`)
+#: and then only the swath's window read, as with a centre given.
+WHOLE_READ_MAX_BYTES = 512 << 20
+#: How much of the DEM (as float64) the centre's pass holds at a time.
+CENTRE_BLOCK_BYTES = 64 << 20
+
+
+def _node_grid(info: RasterInfo) -> tuple[float, float, int, float, float, int]:
+    """(x0_m, dx_m, cols, y0_m, dy_m, rows) of a whole file's nodes, south-first, as `_read`
+    places them (the same arithmetic, so the same floats)."""
+    x0 = info.left_m + (0 + 0.5) * info.dx_m
+    if info.dy_m > 0:
+        return x0, info.dx_m, info.cols, info.top_m - (0 + info.rows - 0.5) * info.dy_m, info.dy_m, info.rows
+    return x0, info.dx_m, info.cols, info.top_m + (0 + 0.5) * -info.dy_m, -info.dy_m, info.rows
+
+
+def _paper_centre_by_blocks(
+    dem_path: Path,
+    science_path: Path | None,
+    *,
+    scale: float | None,
+    offset: float | None,
+    nodata: float | None,
+    labels: tuple[str, str],
+) -> tuple[float, float]:
+    """`terrains.base.swath_centre_m` of the whole DEM without holding it: the valid nodes
+    of each row and column are counted a block of rows at a time (`CENTRE_BLOCK_BYTES`),
+    and the counts give the same centre, bit for bit, as the whole raster
+    (`terrains.base.centre_of_valid_nodes`). The science map (same CRS) gives only its
+    node grid, from its header."""
+    info, _ = _header(dem_path)
+    grid = _node_grid(info)
+    science_grid = grid if science_path is None else _node_grid(_header(science_path)[0])
+
+    def extent(g: tuple[float, float, int, float, float, int]) -> tuple[float, float, float, float]:
+        return g[0], g[0] + g[1] * (g[2] - 1), g[3], g[3] + g[4] * (g[5] - 1)
+
+    x_min, x_max, y_min, y_max = overlap_of_extents_m(extent(grid), extent(science_grid), labels=labels)
+    x = grid[0] + grid[1] * np.arange(grid[2])
+    y = grid[3] + grid[4] * np.arange(grid[5])  # south-first
+    columns = (x >= x_min) & (x <= x_max)
+    in_overlap = (y >= y_min) & (y <= y_max)
+    column_counts = np.zeros(int(columns.sum()), dtype=np.int64)
+    row_counts = np.zeros(info.rows, dtype=np.int64)
+    with open_raster(dem_path) as dataset:
+        # Whole blocks of the file's own (tiles or strips), so that each is decoded once,
+        # unless one of them is far over the budget (a file of one strip).
+        file_block_rows = max(1, int(dataset.block_shapes[0][0]))
+        rows_in_budget = max(2, CENTRE_BLOCK_BYTES // (8 * info.cols))
+        if file_block_rows <= 2 * rows_in_budget:
+            block_rows = file_block_rows * max(1, rows_in_budget // file_block_rows)
+        else:
+            block_rows = rows_in_budget
+        stated = (float(dataset.scales[0]), float(dataset.offsets[0]), dataset.nodatavals[0])
+        conversion = _conversion(dem_path, stated, scale, offset, nodata)
+        for row_off in range(0, info.rows, block_rows):
+            rows = min(block_rows, info.rows - row_off)
+            window = (row_off, 0, rows, info.cols)
+            stored = read_window(dataset, info, dem_path, band=0, window=window)
+            masked = read_gaps(dataset, dem_path, band=0, window=window)
+            valid = np.isfinite(_physical(stored, masked, *conversion)[0][:, columns])
+            file_rows = np.arange(row_off, row_off + rows)
+            south_first = info.rows - 1 - file_rows if info.dy_m > 0 else file_rows
+            column_counts += valid[in_overlap[south_first]].sum(axis=0)
+            row_counts[south_first] = valid.sum(axis=1)
+    return centre_of_valid_nodes(
+        x[columns], y[in_overlap], column_counts, row_counts[in_overlap], science_grid, labels=labels
+    )
+
+
+def _needs_the_block_pass(dem_path: Path, science_path: Path | None) -> bool:
+    """Whether a DEM read without a swath centre takes `_paper_centre_by_blocks`: it is over
+    `WHOLE_READ_MAX_BYTES` as float64 and its science map (if any) is in its own projection
+    (a map to be warped is read whole, as before, within `terrains.rasters.MAX_RASTER_BYTES`)."""
+    info, _ = _header(dem_path)
+    if info.rows * info.cols * 8 <= WHOLE_READ_MAX_BYTES or info.bands < 1:
+        return False
+    if science_path is None:
+        return True
+    dem_projection, science_projection = read_projection(dem_path), read_projection(science_path)
+    return (
+        dem_projection is not None
+        and science_projection is not None
+        and science_projection.kind == "projected"
+        and dem_projection.same_definition(science_projection)
+    )
 
 
 #: How a science map in another CRS is brought onto the DEM's: GDAL's bilinear warp,
@@ -1148,6 +1260,11 @@ def terrain_from_geotiff(
     dem_path = Path(dem_path)
     science_path = None if science_path is None else Path(science_path)
     bounds_m = None
+    if centre_xy is None and centre_lat_lon is None and _needs_the_block_pass(dem_path, science_path):
+        centre_xy = _paper_centre_by_blocks(
+            dem_path, science_path, scale=dem_scale, offset=dem_offset, nodata=dem_nodata,
+            labels=(f"DEM {dem_path}", "DEM" if science_path is None else f"science {science_path}"),
+        )  # fmt: skip
     if centre_xy is not None or centre_lat_lon is not None:
         dem_info, dem_crs = _header(dem_path)
         if centre_lat_lon is not None:

@@ -40,7 +40,7 @@ def test_every_field_of_the_run_configuration_is_a_described_option():
     assert len(flags) == len(set(flags)), "two options share a flag"
     for run_option in run_options():
         assert run_option.spec.help, run_option.name
-        assert run_option.spec.campaign in ("top", "strategy", None), run_option.name
+        assert run_option.spec.campaign in ("top", "strategy", "terrain", None), run_option.name
 
 
 @dataclasses.dataclass(frozen=True)

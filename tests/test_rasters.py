@@ -107,6 +107,110 @@ def files(tmp_path_factory) -> dict[str, Path]:
 
 SWATH = {"swath_m": 600.0, "spacing_m": 50.0}
 
+#: LOLA's gridded polar DEMs (LRO-L-LOLA-4-GDR-V1.0, e.g. LDEM_80S_20M) are PDS3 images of
+#: 16-bit LSB integers: radius = stored * SCALING_FACTOR (0.5 m) + OFFSET (1,737,400 m),
+#: MISSING_CONSTANT -32768, on the 1,737.4 km sphere in south polar stereographic with the
+#: projection offsets in pixels and MAP_SCALE in km/pixel. GDAL cannot write PDS3, so the
+#: test writes such a label itself, laid out as those products are.
+LOLA_OFFSET_M = 1_737_400.0
+LOLA_MISSING = -32768
+
+
+def _write_lola_pds3(folder: Path, heights: np.ndarray) -> Path:
+    """A detached PDS3 label and its raw image of ``heights`` (north row first, metres
+    above the 1,737.4 km sphere) as a LOLA polar LDEM holds them."""
+    gaps = np.isnan(heights)
+    counts = np.where(gaps, LOLA_MISSING, np.nan_to_num(heights) / 0.5).astype("<i2")
+    image = folder / "LDEM_TEST.IMG"
+    image.write_bytes(counts.tobytes())
+    # GDAL's PDS driver puts pixel (0, 0)'s centre at x = -SAMPLE_PROJECTION_OFFSET * scale,
+    # y = LINE_PROJECTION_OFFSET * scale.
+    sample_offset = -(LEFT_M + PIXEL_M / 2) / PIXEL_M
+    line_offset = (TOP_M - PIXEL_M / 2) / PIXEL_M
+    label = folder / "LDEM_TEST.LBL"
+    label.write_text(
+        "\r\n".join([
+            'PDS_VERSION_ID = "PDS3"',
+            'DATA_SET_ID = "LRO-L-LOLA-4-GDR-V1.0"',
+            'PRODUCT_ID = "LDEM_TEST"',
+            "TARGET_NAME = MOON",
+            "RECORD_TYPE = FIXED_LENGTH",
+            f"RECORD_BYTES = {COLS * 2}",
+            f"FILE_RECORDS = {ROWS}",
+            '^IMAGE = "LDEM_TEST.IMG"',
+            "OBJECT = IMAGE",
+            "  NAME = HEIGHT",
+            f"  LINES = {ROWS}",
+            f"  LINE_SAMPLES = {COLS}",
+            "  SAMPLE_TYPE = LSB_INTEGER",
+            "  SAMPLE_BITS = 16",
+            "  UNIT = METER",
+            "  SCALING_FACTOR = 0.5",
+            f"  OFFSET = {LOLA_OFFSET_M:.1f}",
+            f"  MISSING_CONSTANT = {LOLA_MISSING}",
+            "END_OBJECT = IMAGE",
+            "OBJECT = IMAGE_MAP_PROJECTION",
+            '  MAP_PROJECTION_TYPE = "POLAR STEREOGRAPHIC"',
+            "  A_AXIS_RADIUS = 1737.4 <KM>",
+            "  B_AXIS_RADIUS = 1737.4 <KM>",
+            "  C_AXIS_RADIUS = 1737.4 <KM>",
+            '  POSITIVE_LONGITUDE_DIRECTION = "EAST"',
+            "  CENTER_LATITUDE = -90.0 <DEG>",
+            "  CENTER_LONGITUDE = 0.0 <DEG>",
+            "  LINE_FIRST_PIXEL = 1",
+            f"  LINE_LAST_PIXEL = {ROWS}",
+            "  SAMPLE_FIRST_PIXEL = 1",
+            f"  SAMPLE_LAST_PIXEL = {COLS}",
+            "  MAP_PROJECTION_ROTATION = 0.0",
+            f"  MAP_SCALE = {PIXEL_M / 1000:.3f} <KM/PIXEL>",
+            f"  LINE_PROJECTION_OFFSET = {line_offset:.1f} <PIXEL>",
+            f"  SAMPLE_PROJECTION_OFFSET = {sample_offset:.1f} <PIXEL>",
+            '  COORDINATE_SYSTEM_TYPE = "BODY-FIXED ROTATING"',
+            '  COORDINATE_SYSTEM_NAME = "MEAN EARTH/POLAR AXIS OF DE421"',
+            "END_OBJECT = IMAGE_MAP_PROJECTION",
+            "END",
+            "",
+        ])
+    )  # fmt: skip
+    return label
+
+
+def test_a_lola_style_pds3_dem_reads_as_the_same_ground_on_the_moons_sphere(files, tmp_path):
+    label = _write_lola_pds3(tmp_path, _surface())
+    with rasterio.open(label) as dataset:
+        assert dataset.driver == "PDS"
+        assert tuple(dataset.transform)[:6] == (PIXEL_M, 0.0, LEFT_M, 0.0, -PIXEL_M, TOP_M)
+    reference = terrain_from_geotiff(files["reference"], **SWATH)
+    terrain = terrain_from_geotiff(label, **SWATH)
+    # Radii, not heights: the reference's heights plus the sphere's radius, exactly.
+    assert np.array_equal(
+        terrain.elevation.values, reference.elevation.values + LOLA_OFFSET_M, equal_nan=True
+    )
+    assert np.isnan(terrain.elevation.values).sum() == np.isnan(reference.elevation.values).sum()
+    assert np.array_equal(terrain.grid_xy_m, reference.grid_xy_m)
+    assert np.array_equal(terrain.origin_world_m, reference.origin_world_m)
+    assert terrain.gravity_m_s2 == 1.62 and terrain.projection.semi_major_axis_m == 1_737_400.0
+    # A swath at a latitude and longitude, through PROJ, on the label's own sphere.
+    lon, lat = rasterio.warp.transform(MOON, MOON_LON_LAT, [LEFT_M + 555.0], [TOP_M - 455.0])
+    centred = terrain_from_geotiff(label, dem_center_lat_lon=f"{lat[0]!r},{lon[0]!r}", **SWATH)
+    assert np.allclose(centred.origin_world_m, (LEFT_M + 555.0, TOP_M - 455.0), atol=1e-6)
+
+
+def test_a_grid_run_on_a_lola_style_pds3_dem_plans_as_on_the_geotiff(files, tmp_path):
+    label = _write_lola_pds3(tmp_path, _surface())
+    # The same heights as radii in a GeoTIFF: the run must not care which file held them.
+    shifted = tmp_path / "radii.tif"
+    heights = _surface()
+    with rasterio.open(files["reference"]) as source:
+        profile = source.profile
+    with rasterio.open(shifted, "w", **profile) as dataset:
+        dataset.write(np.where(np.isnan(heights), -9999.0, heights + LOLA_OFFSET_M).astype(np.float64).astype(
+            profile["dtype"]), 1)  # fmt: skip
+    pds3 = _grid_run(label, tmp_path / "pds3")
+    geotiff = _grid_run(shifted, tmp_path / "geotiff")
+    assert [s["cell"] for s in pds3["samples"]] == [s["cell"] for s in geotiff["samples"]]
+    assert pds3["projection"]["semi_major_axis_m"] == 1_737_400.0
+
 
 def _assert_same_terrain(terrain, reference) -> None:
     assert np.array_equal(terrain.elevation.values, reference.elevation.values, equal_nan=True)
@@ -132,50 +236,43 @@ def test_every_variant_reads_as_the_uncompressed_terrain_bit_for_bit(files, vari
 NOT_COMPARED = {"terrain", "terrain_options", "wall_seconds", "fit_seconds", "predict_seconds", "numerics"}
 
 
-def _grid_run(path: Path, out: Path) -> dict:
+def _grid_run(path: Path, out: Path, *more: str) -> dict:
+    """metrics.json of a run on the DEM at ``path`` (12 grid samples, or as ``more`` says),
+    less what names the file or times the run."""
     status = main(["run", "--dem", str(path), "--swath-m", "600", "--spacing-m", "50", "--mode", "grid",
-                   "--samples", "12", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
+                   "--samples", "12", "--quiet", "--no-render", "--out", str(out), *more])  # fmt: skip
     assert status == 0
     document = json.loads((out / "metrics.json").read_text())
     return _without_timings({k: v for k, v in document.items() if k not in NOT_COMPARED})
 
 
+#: The runs each variant is held to: a grid run of 12 samples and a physics run of 3.
+RUN_MODES = {"grid": (), "physics": ("--mode", "physics", "--seed-samples", "2", "--samples", "3")}
+
+
 @pytest.fixture(scope="module")
-def reference_grid_run(files, tmp_path_factory) -> dict:
-    return _grid_run(files["reference"], tmp_path_factory.mktemp("reference-run"))
+def reference_runs(files, tmp_path_factory) -> dict:
+    """The uncompressed file's run in each of `RUN_MODES`, made when a test first asks."""
+
+    class Runs(dict):
+        def __missing__(self, mode: str) -> dict:
+            self[mode] = _grid_run(
+                files["reference"], tmp_path_factory.mktemp(f"reference-{mode}"), *RUN_MODES[mode]
+            )
+            return self[mode]
+
+    return Runs()
 
 
+@pytest.mark.parametrize("mode", list(RUN_MODES))
 @pytest.mark.parametrize("variant", [v[0] for v in VARIANTS])
-def test_a_grid_run_on_each_variant_matches_the_uncompressed_one(
-    files, reference_grid_run, tmp_path, variant
-):
-    document = _grid_run(files[variant], tmp_path)
+def test_a_run_on_each_variant_matches_the_uncompressed_ones(files, reference_runs, tmp_path, variant, mode):
+    document = _grid_run(files[variant], tmp_path, *RUN_MODES[mode])
     assert document["projection"]["authority_code"] == "IAU_2015:30135"
-    assert len(document["samples"]) == 12
-    assert document == reference_grid_run
-
-
-def _physics_run(path: Path, out: Path) -> dict:
-    status = main(["run", "--dem", str(path), "--swath-m", "600", "--spacing-m", "50", "--mode", "physics",
-                   "--seed-samples", "2", "--samples", "3", "--quiet", "--no-render", "--out", str(out)])  # fmt: skip
-    assert status == 0
-    document = json.loads((out / "metrics.json").read_text())
-    return _without_timings({k: v for k, v in document.items() if k not in NOT_COMPARED})
-
-
-@pytest.fixture(scope="module")
-def reference_physics_run(files, tmp_path_factory) -> dict:
-    return _physics_run(files["reference"], tmp_path_factory.mktemp("reference-physics-run"))
-
-
-@pytest.mark.parametrize("variant", [v[0] for v in VARIANTS])
-def test_a_physics_run_on_each_variant_matches_the_uncompressed_one(
-    files, reference_physics_run, tmp_path, variant
-):
-    document = _physics_run(files[variant], tmp_path)
-    assert document["mode"] == "physics" and len(document["samples"]) == 3
-    assert document["physical_distance_m"][-1] > 0  # the rover drove on the DEM
-    assert document == reference_physics_run
+    assert document["mode"] == mode and len(document["samples"]) == (12 if mode == "grid" else 3)
+    if mode == "physics":
+        assert document["physical_distance_m"][-1] > 0  # the rover drove on the DEM
+    assert document == reference_runs[mode]
 
 
 def _without_timings(value):
@@ -250,6 +347,85 @@ def test_a_swath_at_a_map_point_reads_only_its_window_and_matches_the_whole_read
     heights = whole.sample(windowed.grid_xy_m + np.array(centre))
     assert np.array_equal(heights, windowed.height_at(windowed.grid_xy_m))
     assert windowed.grid_shape == (7, 7)
+
+
+def _science_in_the_dems_crs(
+    path: Path, *, pixel_m: float, left: float, top: float, shape: tuple[int, int]
+) -> None:
+    rows, cols = shape
+    field = np.add.outer(np.arange(rows) * 0.3, np.sin(np.arange(cols) / 5.0)).astype(np.float32)
+    field[2, 3] = -9999.0
+    with rasterio.open(path, "w", driver="GTiff", width=cols, height=rows, count=1, dtype="float32", crs=MOON,
+                       transform=_north_up(left, top, pixel_m, pixel_m), nodata=-9999.0) as dataset:  # fmt: skip
+        dataset.write(field, 1)
+
+
+def _terrains_equal(a, b) -> bool:
+    return (
+        np.array_equal(a.elevation.values, b.elevation.values, equal_nan=True)
+        and (a.elevation.x0_m, a.elevation.y0_m) == (b.elevation.x0_m, b.elevation.y0_m)
+        and np.array_equal(a.truth, b.truth, equal_nan=True)
+        and np.array_equal(a.grid_xy_m, b.grid_xy_m)
+        and np.array_equal(a.origin_world_m, b.origin_world_m)
+    )
+
+
+@pytest.mark.parametrize("variant", ["reference", "cog", "isis3", "pds4", "striped"])
+@pytest.mark.parametrize("science", [False, True])
+@pytest.mark.parametrize("options", [{"spacing_m": 30.0}, SWATH])
+def test_a_dem_too_large_to_hold_is_centred_block_by_block_as_the_whole_read_centres_it(
+    files, tmp_path, monkeypatch, variant, science, options
+):
+    import terrains.geotiff as geotiff
+
+    science_path = None
+    if science:  # another grid in the DEM's CRS: 25 m pixels over the DEM's south-east part
+        science_path = tmp_path / "science.tif"
+        _science_in_the_dems_crs(
+            science_path, pixel_m=25.0, left=LEFT_M + 200.0, top=TOP_M - 100.0, shape=(30, 36)
+        )
+    whole = terrain_from_geotiff(files[variant], science_path, **options)
+    passes = []
+    original = geotiff._paper_centre_by_blocks
+    monkeypatch.setattr(geotiff, "WHOLE_READ_MAX_BYTES", 0)
+    monkeypatch.setattr(geotiff, "CENTRE_BLOCK_BYTES", 8 * COLS * 7)  # 7 rows a block: 13 blocks
+    monkeypatch.setattr(
+        geotiff, "_paper_centre_by_blocks", lambda *a, **k: passes.append(1) or original(*a, **k)
+    )
+    windows = []
+    read = geotiff.read_window
+    monkeypatch.setattr(geotiff, "read_window", lambda *a, **k: windows.append(k["window"]) or read(*a, **k))
+    blocks = terrain_from_geotiff(files[variant], science_path, **options)
+    assert passes == [1]
+    assert _terrains_equal(blocks, whole)
+    # The centre's pass read the DEM in blocks of whole file blocks (7 rows or fewer), then
+    # the swath's window.
+    with rasterio.open(files[variant]) as dataset:
+        file_block_rows = dataset.block_shapes[0][0]
+    block_rows = file_block_rows * max(1, 7 // file_block_rows) if file_block_rows <= 14 else 7
+    expected = [block_rows] * (ROWS // block_rows) + ([ROWS % block_rows] if ROWS % block_rows else [])
+    assert [rows for _, _, rows, _ in windows[: len(expected)]] == expected
+    assert len(expected) > 1
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(gaps=st.lists(st.tuples(st.integers(0, ROWS - 1), st.integers(0, COLS - 1)), max_size=400),
+       block_rows=st.integers(2, 40))  # fmt: skip
+def test_the_block_by_block_centre_is_the_whole_rasters_bit_for_bit(tmp_path, monkeypatch, gaps, block_rows):
+    import terrains.geotiff as geotiff
+    from terrains.base import swath_centre_m
+
+    heights = _surface()
+    for row, col in gaps:
+        heights[row, col] = np.nan
+    path = tmp_path / "gaps.tif"
+    _write(path, heights, "float32", "GTiff", {"compress": "deflate"})
+    raster = read_geotiff(path)
+    monkeypatch.setattr(geotiff, "CENTRE_BLOCK_BYTES", 8 * COLS * block_rows)
+    labels = ("DEM", "DEM")
+    assert geotiff._paper_centre_by_blocks(
+        path, None, scale=None, offset=None, nodata=None, labels=labels
+    ) == swath_centre_m(raster, raster, labels=labels)
 
 
 def test_a_swath_at_a_latitude_and_longitude_lands_where_proj_puts_it(files):
