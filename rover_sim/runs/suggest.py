@@ -749,6 +749,7 @@ def write_suggestions(result: SuggestResult, out: Path, *, overwrite: bool) -> l
                 lattice_raster(terrain, values),
                 dtype="float64",
                 projection=terrain.projection,
+                cog=True,
             )
             written.append(out / f"{name}.tif")
         write_npz_atomic(
