@@ -766,15 +766,9 @@ def _read(
             f"{path} holds only nodata{where}"
             + (f" ({_format_number(nodata)})" if nodata is not None else "")
         )
-    # The node of a pixel is its centre: half a pixel in from the corner GDAL states.
-    x0 = info.left_m + (col_off + 0.5) * info.dx_m
+    x0, y0, dy = _node_origin(info, window)
     if info.dy_m > 0:  # north-up: south-first row 0 is the window's last file row
-        y0 = info.top_m - (row_off + rows - 0.5) * info.dy_m
         values = values[::-1]
-        dy = info.dy_m
-    else:
-        y0 = info.top_m + (row_off + 0.5) * -info.dy_m
-        dy = -info.dy_m
     try:
         raster = Raster(values, x0, y0, info.dx_m, dy)
     except TerrainError as error:
@@ -823,17 +817,26 @@ WHOLE_READ_MAX_BYTES = 512 << 20
 CENTRE_BLOCK_BYTES = 64 << 20
 
 
+def _node_origin(info: RasterInfo, window: tuple[int, int, int, int]) -> tuple[float, float, float]:
+    """(x0_m, y0_m, dy_m) of a window's south-first nodes: the node of a pixel is its
+    centre, half a pixel in from the corner GDAL states."""
+    row_off, col_off, rows, _ = window
+    x0 = info.left_m + (col_off + 0.5) * info.dx_m
+    if info.dy_m > 0:  # north-up: south-first row 0 is the window's last file row
+        return x0, info.top_m - (row_off + rows - 0.5) * info.dy_m, info.dy_m
+    return x0, info.top_m + (row_off + 0.5) * -info.dy_m, -info.dy_m
+
+
 def _node_grid(info: RasterInfo) -> tuple[float, float, int, float, float, int]:
     """(x0_m, dx_m, cols, y0_m, dy_m, rows) of a whole file's nodes, south-first, as `_read`
-    places them (the same arithmetic, so the same floats)."""
-    x0 = info.left_m + (0 + 0.5) * info.dx_m
-    if info.dy_m > 0:
-        return x0, info.dx_m, info.cols, info.top_m - (0 + info.rows - 0.5) * info.dy_m, info.dy_m, info.rows
-    return x0, info.dx_m, info.cols, info.top_m + (0 + 0.5) * -info.dy_m, -info.dy_m, info.rows
+    places them (`_node_origin`, so the same floats)."""
+    x0, y0, dy = _node_origin(info, (0, 0, info.rows, info.cols))
+    return x0, info.dx_m, info.cols, y0, dy, info.rows
 
 
 def _paper_centre_by_blocks(
     dem_path: Path,
+    info: RasterInfo,
     science_path: Path | None,
     *,
     scale: float | None,
@@ -845,8 +848,7 @@ def _paper_centre_by_blocks(
     of each row and column are counted a block of rows at a time (`CENTRE_BLOCK_BYTES`),
     and the counts give the same centre, bit for bit, as the whole raster
     (`terrains.base.centre_of_valid_nodes`). The science map (same CRS) gives only its
-    node grid, from its header."""
-    info, _ = _header(dem_path)
+    node grid, from its header. ``info`` is the DEM's header (`_header`)."""
     grid = _node_grid(info)
     science_grid = grid if science_path is None else _node_grid(_header(science_path)[0])
 
@@ -886,11 +888,11 @@ def _paper_centre_by_blocks(
     )
 
 
-def _needs_the_block_pass(dem_path: Path, science_path: Path | None) -> bool:
-    """Whether a DEM read without a swath centre takes `_paper_centre_by_blocks`: it is over
-    `WHOLE_READ_MAX_BYTES` as float64 and its science map (if any) is in its own projection
-    (a map to be warped is read whole, as before, within `terrains.rasters.MAX_RASTER_BYTES`)."""
-    info, _ = _header(dem_path)
+def _needs_the_block_pass(info: RasterInfo, dem_path: Path, science_path: Path | None) -> bool:
+    """Whether a DEM (header ``info``) read without a swath centre takes
+    `_paper_centre_by_blocks`: it is over `WHOLE_READ_MAX_BYTES` as float64 and its science
+    map (if any) is in its own projection (a map to be warped is read whole, as before,
+    within `terrains.rasters.MAX_RASTER_BYTES`)."""
     if info.rows * info.cols * 8 <= WHOLE_READ_MAX_BYTES or info.bands < 1:
         return False
     if science_path is None:
@@ -1260,13 +1262,16 @@ def terrain_from_geotiff(
     dem_path = Path(dem_path)
     science_path = None if science_path is None else Path(science_path)
     bounds_m = None
-    if centre_xy is None and centre_lat_lon is None and _needs_the_block_pass(dem_path, science_path):
-        centre_xy = _paper_centre_by_blocks(
-            dem_path, science_path, scale=dem_scale, offset=dem_offset, nodata=dem_nodata,
-            labels=(f"DEM {dem_path}", "DEM" if science_path is None else f"science {science_path}"),
-        )  # fmt: skip
+    dem_header = None
+    if centre_xy is None and centre_lat_lon is None:
+        dem_header = _header(dem_path)
+        if _needs_the_block_pass(dem_header[0], dem_path, science_path):
+            centre_xy = _paper_centre_by_blocks(
+                dem_path, dem_header[0], science_path, scale=dem_scale, offset=dem_offset, nodata=dem_nodata,
+                labels=(f"DEM {dem_path}", "DEM" if science_path is None else f"science {science_path}"),
+            )  # fmt: skip
     if centre_xy is not None or centre_lat_lon is not None:
-        dem_info, dem_crs = _header(dem_path)
+        dem_info, dem_crs = dem_header or _header(dem_path)
         if centre_lat_lon is not None:
             centre_xy = _centre_of_lat_lon(dem_path, dem_crs, *centre_lat_lon)
         if spacing_m is None:

@@ -424,7 +424,7 @@ def test_the_block_by_block_centre_is_the_whole_rasters_bit_for_bit(tmp_path, mo
     monkeypatch.setattr(geotiff, "CENTRE_BLOCK_BYTES", 8 * COLS * block_rows)
     labels = ("DEM", "DEM")
     assert geotiff._paper_centre_by_blocks(
-        path, None, scale=None, offset=None, nodata=None, labels=labels
+        path, geotiff._header(path)[0], None, scale=None, offset=None, nodata=None, labels=labels
     ) == swath_centre_m(raster, raster, labels=labels)
 
 

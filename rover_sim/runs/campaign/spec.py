@@ -190,23 +190,32 @@ def _terrain_entry(
     if not isinstance(name, str):
         raise UserError(f"{path}: every terrain table needs a name (or a dem), got {entry!r}")
     options = entry.get("options", {})
+    # A realisation of a generator's seed is labelled apart from the others by default.
+    default = (
+        f"{name}-terrain-seed{options['seed']}" if isinstance(options, dict) and "seed" in options else name
+    )
+    label, options, settings, group = _entry_common(entry, f"{path}: terrain {name!r}", default, {})
+    return label, name, options, settings, group
+
+
+def _entry_common(
+    entry: dict[str, Any], where: str, default_label: str, settings: dict[str, Any]
+) -> tuple[str, dict[str, Any], dict[str, Any], str]:
+    """What every terrain table has, checked: (label, terrain options, run settings with
+    ``noise_variance`` added where given, group). ``where`` starts each message."""
+    options = entry.get("options", {})
     if not isinstance(options, dict):
-        raise UserError(f"{path}: terrain {name!r}: 'options' must be a table, got {options!r}")
-    settings: dict[str, Any] = {}
+        raise UserError(f"{where}: 'options' must be a table, got {options!r}")
     if "noise_variance" in entry:
         noise = campaign_keys("top")["noise_variance"]
-        settings["noise_variance"] = campaign_value(
-            noise, entry["noise_variance"], f"{path}: terrain {name!r}"
-        )
-    # A realisation of a generator's seed is labelled apart from the others by default.
-    default = f"{name}-terrain-seed{options['seed']}" if "seed" in options else name
-    label = entry.get("label", default)
+        settings = {**settings, "noise_variance": campaign_value(noise, entry["noise_variance"], where)}
+    label = entry.get("label", default_label)
     if not isinstance(label, str) or not label:
-        raise UserError(f"{path}: terrain {name!r}: label must be a non-empty string, got {label!r}")
+        raise UserError(f"{where}: label must be a non-empty string, got {label!r}")
     group = entry.get("group", label)
     if not isinstance(group, str) or not group:
-        raise UserError(f"{path}: terrain {name!r}: group must be a non-empty string, got {group!r}")
-    return label, name, dict(options), settings, group
+        raise UserError(f"{where}: group must be a non-empty string, got {group!r}")
+    return label, dict(options), settings, group
 
 
 def _dem_entry(
@@ -233,19 +242,8 @@ def _dem_entry(
                 raise UserError(f"{where}: {key!r} must name a file, got {value!r}")
             value = str((path.parent / value).resolve()) if not Path(value).is_absolute() else value
         settings[key] = value
-    options = entry.get("options", {})
-    if not isinstance(options, dict):
-        raise UserError(f"{where}: 'options' must be a table, got {options!r}")
-    if "noise_variance" in entry:
-        noise = campaign_keys("top")["noise_variance"]
-        settings["noise_variance"] = campaign_value(noise, entry["noise_variance"], where)
-    label = entry.get("label", Path(settings["dem"]).stem)
-    if not isinstance(label, str) or not label:
-        raise UserError(f"{where}: label must be a non-empty string, got {label!r}")
-    group = entry.get("group", label)
-    if not isinstance(group, str) or not group:
-        raise UserError(f"{where}: group must be a non-empty string, got {group!r}")
-    return label, RunConfig.terrain, dict(options), settings, group
+    label, options, settings, group = _entry_common(entry, where, Path(settings["dem"]).stem, settings)
+    return label, RunConfig.terrain, options, settings, group
 
 
 def _primaries(
