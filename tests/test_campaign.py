@@ -351,7 +351,8 @@ def test_campaign_report_writes_the_papers_figures_and_tables(tmp_path):
     assert main(["report", str(out)]) == 0
     report = out / "report"
     names = ["fig08_training_time", "fig09_training_time_per_sample", "fig10_rms_at_convergence",
-             "fig11_samples_to_convergence", "fig12_distance_to_convergence", "fig13_min_location_error"]  # fmt: skip
+             "fig11_samples_to_convergence", "fig12_distance_to_convergence", "fig13_min_location_error",
+             "fig16_by_strategy"]  # fmt: skip
     for name in names:
         data = (report / f"{name}.png").read_bytes()
         assert data.startswith(b"\x89PNG") and len(data) > 10_000, name
@@ -378,6 +379,13 @@ def test_campaign_report_writes_the_papers_figures_and_tables(tmp_path):
     assert "| parabola-noisy | BNN | AL-nn |" in text and "fig12_distance_to_convergence.png" in text
     again = write_campaign_report(out, figures=False)
     assert again["trials"] == 16
+    # fig16's data: grid trials have no failed legs, so only the final error is drawn.
+    by_strategy = again["by_strategy"]
+    assert list(by_strategy) == ["parabola", "parabola-noisy"]
+    in_seed_order = [
+        [e for e in t["rms"] if e is not None][-1] for t in sorted(trials, key=lambda t: t["seed"])
+    ]
+    assert by_strategy["parabola"][("AL-nn", "gp")] == {"final_rms": in_seed_order}
 
 
 def test_campaign_report_of_a_folder_without_trials_is_a_clear_error(tmp_path, capsys):

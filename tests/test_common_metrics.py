@@ -182,16 +182,26 @@ def test_the_report_rebuilds_the_error_over_the_budget_from_the_log(tmp_path):
 def test_the_campaign_report_takes_budgeted_physics_runs_of_different_lengths(tmp_path):
     from rover_sim.records.campaign_report import write_campaign_report
 
-    lengths = set()
+    lengths, runs = set(), {}
     for strategy in ("active", "cost_aware"):
         for seed in (0, 1):
             config = RunConfig(**{**RAMP, "samples": 14, "seed_samples": 4, "strategy": strategy, "seed": seed,
                                   "budget_energy_j": 4500.0 + 1500.0 * seed})  # fmt: skip
-            lengths.add(len(execute(config, tmp_path / f"{strategy}-{seed}")["rms"]))
+            runs[strategy, seed] = execute(config, tmp_path / f"{strategy}-{seed}")
+            lengths.add(len(runs[strategy, seed]["rms"]))
     assert len(lengths) > 1  # ragged: the batteries ran out at different sample counts
     written = write_campaign_report(tmp_path)
     names = {path.name for path in written["figures"]}
-    assert {"fig14_rms_vs_energy.png", "fig15_final_rms_vs_energy.png"} <= names
+    assert {"fig14_rms_vs_energy.png", "fig15_final_rms_vs_energy.png", "fig16_by_strategy.png"} <= names
+    # fig16 draws each trial's own final error and failed legs, in seed order.
+    expected = {
+        (label, "gp"): {
+            "final_rms": [[e for e in runs[strategy, seed]["rms"] if e is not None][-1] for seed in (0, 1)],
+            "failed_legs": [float(sum(runs[strategy, seed]["failed_legs"].values())) for seed in (0, 1)],
+        }
+        for strategy, label in (("active", "AL-local"), ("cost_aware", "cost-aware"))
+    }
+    assert written["by_strategy"] == {"ramp": expected}
     assert all(path.stat().st_size > 0 for path in written["figures"])
     rows = written["rows"]
     assert all(len(row["rms_budget_mean"]) == 2 and None not in row["rms_budget_mean"] for row in rows)

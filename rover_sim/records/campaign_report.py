@@ -19,6 +19,10 @@ folder (``DIR/trials/*``) or a comparison folder (``DIR/*``) and writes, into
   paid for by E);
 - ``fig15_final_rms_vs_energy.png`` (physics): each trial's final RMS error against the
   energy it spent, one point per trial;
+- ``fig16_by_strategy.png``: every trial's final RMS error, and its failed legs where the
+  trials drove, per strategy in each terrain group (realisations pooled, as ``paired.md``
+  pairs them), with the mean and the median marked: the spread and the heavy tails that a
+  mean ± sd hides;
 - ``paired.md``: the campaign's primary comparisons (its ``[[primary]]`` entries), with
   raw and Holm-adjusted p-values, then every pair of strategies run with the same model in
   the same terrain group as exploratory tests, trials paired by terrain realisation and
@@ -346,6 +350,77 @@ def _energy_figures(documents: list[dict[str, Any]], environment: Callable[[dict
     return written
 
 
+#: fig16's panels: (`PAIRED_METRICS` key, axis label, symmetric-log axis).
+STRATEGY_PANELS: tuple[tuple[str, str, bool], ...] = (
+    ("final_rms", "final RMS error", False),
+    ("failed_legs", "failed legs per trial (symmetric log)", True),
+)
+
+
+def strategy_values(documents: list[dict[str, Any]], group: Callable[[dict[str, Any]], str],
+                    order: Sequence[str]) -> dict[str, dict[tuple[str, str], dict[str, list[float]]]]:  # fmt: skip
+    """fig16's data: {terrain group: {(strategy label, model): {panel key: one value per
+    trial}}}, trials in seed order; a panel's key is left out where no trial has it
+    (failed legs in grid mode) and a trial's unknown value is left out of its list."""
+    readers = {metric.key: metric.read for metric in paired.PAIRED_METRICS}
+    found: dict[str, dict[tuple[str, str], dict[str, list[float]]]] = {}
+    for name, strategies in _inference_groups(documents, group, order).items():
+        found[name] = {}
+        for key, trials in strategies.items():
+            trials = sorted(trials, key=lambda d: (d["seed"], d["_trial"]))
+            values = {}
+            for panel, _, _ in STRATEGY_PANELS:
+                read = [readers[panel](d) for d in trials]
+                kept = [float(v) for v in read if v is not None and math.isfinite(v)]
+                if kept:
+                    values[panel] = kept
+            found[name][key] = values
+    return found
+
+
+def _strategy_figure(values: dict[str, dict[tuple[str, str], dict[str, list[float]]]], path: Path) -> None:
+    """fig16: one row per terrain group, one panel per `STRATEGY_PANELS` entry that any trial has."""
+    from matplotlib.lines import Line2D
+
+    panels = [p for p in STRATEGY_PANELS if any(p[0] in v for g in values.values() for v in g.values())]
+    models = _ordered([m for g in values.values() for _, m in g], plugin_order("model"))
+    colour = _model_colours(models)
+    tallest = max(len(g) for g in values.values())
+    figure = new_figure(5.4 * len(panels), (0.9 + 0.32 * tallest) * len(values))
+    axes = figure.subplots(len(values), len(panels), squeeze=False)
+    for row, (name, found) in zip(axes, values.items(), strict=True):
+        strategies = _ordered([s for s, _ in found], label_order("strategy"))
+        keys = sorted(found, key=lambda k: (strategies.index(k[0]), models.index(k[1])))
+        for axis, (panel, label, symlog) in zip(row, panels, strict=True):
+            for y, key in enumerate(keys):
+                trials = np.asarray(found[key].get(panel, []), dtype=np.float64)
+                if not len(trials):
+                    continue
+                jitter = np.linspace(-0.28, 0.28, len(trials)) if len(trials) > 1 else np.zeros(1)
+                axis.scatter(trials, y + jitter, s=10, color=colour[key[1]], alpha=0.55, linewidths=0)
+                axis.plot([trials.mean()] * 2, [y - 0.38, y + 0.38], color="black", lw=1.6)
+                axis.plot(np.median(trials), y, marker="D", ms=4.5, mfc="white", mec="black", mew=0.9)
+            axis.set_yticks(range(len(keys)),
+                            [s if len(models) == 1 else f"{s} ({m.upper()})" for s, m in keys], fontsize=8)  # fmt: skip
+            axis.set_ylim(len(keys) - 0.5, -0.5)
+            if symlog:  # counts from 0 to the hundreds: zero and the tail both in view
+                axis.set_xscale("symlog", linthresh=1.0)
+                most = max((max(v[panel]) for v in found.values() if panel in v), default=0.0)
+                axis.set_xlim(-0.3, max(most * 1.6, 2.0))
+            axis.set_xlabel(label, fontsize=8)
+            axis.set_title(name, fontsize=10, loc="left")
+            axis.grid(axis="x", alpha=0.3, which="both")
+            axis.set_axisbelow(True)
+    handles = [Line2D([], [], color="black", lw=1.6, label="mean"),
+               Line2D([], [], ls="", marker="D", mfc="white", mec="black", label="median")]  # fmt: skip
+    handles += [
+        Line2D([], [], ls="", marker="o", color=colour[m], label=f"a trial ({m.upper()})") for m in models
+    ]
+    figure.legend(handles=handles, loc="outside upper right", fontsize=8, ncol=len(handles), frameon=False)
+    figure.suptitle("Every trial, per strategy and terrain group", x=0.01, ha="left", fontsize=11)
+    save_figure(figure, path, 110)
+
+
 #: What paired.md compares (`rover_sim.records.paired.PAIRED_METRICS`): (column, reader).
 PAIRED_METRICS: tuple[tuple[str, Callable[[dict[str, Any]], float | None]], ...] = tuple(
     (metric.title, metric.read) for metric in paired.PAIRED_METRICS
@@ -594,11 +669,22 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
         return environments[id(document)]
 
     order = _environment_order(folder, [environment(d) for d in documents])
+    groups, labels = _trial_labels(folder, "group"), _trial_labels(folder, "strategy")
+
+    def group(document: dict[str, Any]) -> str:
+        return groups.get(document["_trial"]) or environment(document)
+
+    group_order = list(dict.fromkeys(group(d) for e in order for d in documents if environment(d) == e))
     rows = summarise(documents, environment=environment, order=label_order("strategy"))
     rows.sort(key=lambda r: order.index(r["terrain"]))  # stable: strategies and models keep their order
     out = folder / "report"
     out.mkdir(exist_ok=True)
-    written: dict[str, Any] = {"rows": rows, "trials": len(documents), "figures": []}
+    written: dict[str, Any] = {
+        "rows": rows,
+        "trials": len(documents),
+        "figures": [],
+        "by_strategy": strategy_values(documents, group, group_order),
+    }
     header = ["environment", "model", "strategy", "trials", "converged"]
     for name, _ in SUMMARY_METRICS:
         header += [f"{name}_mean", f"{name}_sd", f"{name}_n"]
@@ -661,19 +747,17 @@ def write_campaign_report(folder: str | Path, *, figures: bool = True) -> dict[s
         written["figures"].insert(1, path)
         if all(MetricsDocument.from_json(d).spent is not None for d in documents):
             written["figures"] += _energy_figures(documents, environment, order, out)
+        path = out / "fig16_by_strategy.png"
+        _strategy_figure(written["by_strategy"], path)
+        written["figures"].append(path)
         text += ["## Figures", ""]
         captions = {p.name: p.stem.split("_", 1)[1].replace("_", " ") for p in written["figures"]}
         captions["fig09_training_time_per_sample.png"] += f" ({shown})"
         text += [f"- [{caption}]({name})" for name, caption in captions.items()] + [""]
     write_text_atomic(out / "summary.md", "\n".join(text))
-    groups, labels = _trial_labels(folder, "group"), _trial_labels(folder, "strategy")
-
-    def group(document: dict[str, Any]) -> str:
-        return groups.get(document["_trial"]) or environment(document)
-
     paired_md = _paired_table(
-        documents, environment, list(dict.fromkeys(group(d) for e in order for d in documents if environment(d) == e)),
-        group=group, primaries=_primaries(folder), label=lambda d: labels.get(d["_trial"]) or strategy_label(d),
+        documents, environment, group_order, group=group, primaries=_primaries(folder),
+        label=lambda d: labels.get(d["_trial"]) or strategy_label(d),
     )  # fmt: skip
     write_text_atomic(out / "paired.md", paired_md)
     written["paired_md"] = out / "paired.md"
