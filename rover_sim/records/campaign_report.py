@@ -370,8 +370,7 @@ def strategy_values(documents: list[dict[str, Any]], group: Callable[[dict[str, 
             trials = sorted(trials, key=lambda d: (d["seed"], d["_trial"]))
             values = {}
             for panel, _, _ in STRATEGY_PANELS:
-                read = [readers[panel](d) for d in trials]
-                kept = [float(v) for v in read if v is not None and math.isfinite(v)]
+                kept = finite_values([readers[panel](d) for d in trials])
                 if kept:
                     values[panel] = kept
             found[name][key] = values
